@@ -10,7 +10,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from conftest import REPO, builtin_entry_points
-from objm.errors import ConfigError
+from objm.errors import ConfigError, ObjmError
 from objm.hydra_bridge import TOP_LEVEL_KNOBS, compose, group_options, list_groups
 from objm.pipeline import build_plugin
 from objm.registry import KINDS
@@ -68,6 +68,10 @@ def test_every_option_of_every_group_composes(toy_plugins, group, option):
             if "allow_random_weights" in cfg[group]:
                 # Tests never download: model-backed plugins are built with random weights.
                 cfg[group].allow_random_weights = True
+            if (group, option) == ("segmenter", "uois"):  # checkpoints only the user can download
+                with pytest.raises(ObjmError, match="needs the UOIS-Net-3D checkpoints"):
+                    build_plugin(group, cfg[group])
+                return
             build_plugin(group, cfg[group])
 
 

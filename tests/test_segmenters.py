@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from conftest import REPO
-from objm.errors import DataError
+from objm.errors import DataError, ObjmError
 from objm.registry import create_plugin
 from objm.types import Crop
 from objm_robots.perception import annotate
@@ -117,8 +117,12 @@ def test_config_files_name_their_plugin_first_and_comment_every_key(path):
         if line and not line.startswith((" ", "#")) and not line.startswith("_name_"):
             assert " # " in line, f"{path.name}: key without a comment: {line}"
     kind = path.parent.name
-    plugin = create_plugin(kind, path.stem, **{k: v for k, v in data.items()
-                                               if not k.startswith("_") and v != "${device}"})
+    options = {k: v for k, v in data.items() if not k.startswith("_") and v != "${device}"}
+    if path.stem == "uois":  # needs checkpoints the user downloads (test_uois checks its keys)
+        with pytest.raises(ObjmError, match="needs the UOIS-Net-3D checkpoints"):
+            create_plugin(kind, path.stem, **options)
+        return
+    plugin = create_plugin(kind, path.stem, **options)
     assert plugin is not None
 
 
