@@ -350,6 +350,11 @@ def test_objm_run_on_each_difficulty(cli, bench, tmp_path, difficulty):
         assert r["source_labels"] == r["source_instances"]
         same = r["meta"]["source"]["scene"] == r["meta"]["target"]["scene"]
         assert same == (difficulty in ("easy", "medium"))
+    # The table shows the sources the problems really held, not the n_way knob (unused here).
+    sizes = sorted(len(r["source"]) for r in records)
+    assert results["sources_per_problem"] == [sizes[0], sizes[-1]]
+    shown = str(sizes[0]) if sizes[0] == sizes[-1] else f"{sizes[0]}–{sizes[-1]}"
+    assert f"│ {shown} " in out
 
 
 def test_objm_run_records_failures_and_aborts_above_the_rate(cli, broken_bench, tmp_path):

@@ -126,6 +126,12 @@ def problem_record(problem: MatchingProblem, assignment: np.ndarray, correct: in
     }
 
 
+def _size_range(records: Any) -> list[int] | None:
+    """``[fewest, most]`` sources over the scored problems (None when there are none)."""
+    sizes = [len(r["source"]) for r in records if "source" in r]
+    return [min(sizes), max(sizes)] if sizes else None
+
+
 @dataclass
 class _Timer:
     seconds: dict[str, float] = field(default_factory=dict)
@@ -358,6 +364,8 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
         "dataset_problems": dataset_total,
         "setting": _setting(cfg.dataset),
         "n_way": knobs.n_way,
+        # What the problems really held (apc and folder problems bring their own sizes).
+        "sources_per_problem": _size_range(records.values()),
         "seed": knobs.seed,
         "device": knobs.device,
         "dataset": plugin_name(cfg.dataset, "dataset"),

@@ -31,6 +31,16 @@ def _fmt_acc(metrics: dict[str, Any]) -> str:
     return f"{100 * acc:.1f}%  ({metrics['correct']}/{metrics['valid']})"
 
 
+def _fmt_way(results: dict[str, Any]) -> str:
+    """The sources per problem the run really had: ``8``, or ``3–6`` for datasets whose
+    problems bring their own sizes (apc, folder); the ``n_way`` knob for older results."""
+    span = results.get("sources_per_problem")
+    if not span:
+        return str(results.get("n_way"))
+    lo, hi = span
+    return str(lo) if lo == hi else f"{lo}–{hi}"
+
+
 def print_results(results: dict[str, Any]) -> None:
     """One run's result: a small table and the path of its results.json."""
     from rich.table import Table
@@ -45,7 +55,7 @@ def print_results(results: dict[str, Any]) -> None:
         str(choices.get("matcher", results.get("matcher"))),
         str(choices.get("dataset", results.get("dataset"))),
         str(results.get("setting") or "-"),
-        str(results.get("n_way")),
+        _fmt_way(results),
         str(results.get("n_problems")),
         _fmt_acc(results["metrics"]),
     )
