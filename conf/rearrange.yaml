@@ -31,6 +31,14 @@ scene:
   placement_radius: 0.27
   # Seconds of physics that let a new scene come to rest before it is photographed.
   settle_s: 0.5
+  # Occasional occlusion, no dense clutter (the paper's protocol): the probability that a
+  # current scene stands one object 3 mm behind a taller one, radially outward from the
+  # overhead camera, so that the tall one hides a strip of it (from 1.2 m, 5-16% of it).
+  # Only a low object (domino, wooden block) behind a flat-topped taller one can be hidden
+  # from straight above, so a scene without such a pair stays unoccluded: at 0.5 about one
+  # 4-object scene in eight and one Table III scene in five has an occluded object.
+  # 0 = never. Each object's measured visible_fraction is in episodes.jsonl and results.json.
+  occlusion: 0.5
 # Episodes to run; episode i depends only on (seed, i), so a rerun into the same
 # hydra.run.dir skips the finished ones.
 episodes: 5

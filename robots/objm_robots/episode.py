@@ -144,6 +144,8 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
             "success": bool(success[j]),
             "attempts": int(result.attempts.get(s, 0)) if s is not None else 0,
             "failure": None if success[j] else (reason or _why(result, s, assignment, target, ep.labels[j])),
+            # Of its pixels alone, the fraction the first image shows (< 0.95: occluded).
+            "visible_fraction": round(float(ep.visible_fractions[j]), 4) if ep.visible_fractions else None,
         })
     attempts = sum(result.attempts.values())
     failures = sum(result.failures.values())
@@ -167,6 +169,10 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
                      "assignment": assignment.tolist(), "target_truth": g_truth, "source_truth": c_truth,
                      "error": match_error},
         "objects": objects,
+        # The scene's planned occluding pair (object indices; null when drawn without one) and
+        # the objects measured less than 95 % visible in the first image.
+        "occlusion": {"occluder": ep.occluder, "occluded": ep.occluded, "objects": ep.occluded_objects},
+        "occluded_objects": len(ep.occluded_objects),
         "objects_in_place": int(success.sum()),
         "success": bool(success.all()),
         "steps": int(env.steps),

@@ -86,6 +86,7 @@ def plan_moves(
     reachable: Callable[[XY], bool] | None = None,
     fixed: Sequence[int] = (),
     done: Sequence[int] = (),
+    defer: Sequence[int] = (),
     in_place_m: float = 0.01,
     grow_px: int = 2,
     overlap_px: int = 3,
@@ -102,6 +103,8 @@ def plan_moves(
         reachable: world (x, y) → whether the arm can pick or place there; None = everywhere.
         fixed: objects that cannot be moved (grasps failed too often).
         done: objects already put on their goals (not moved again).
+        defer: objects moved after the others wherever the order allows (e.g. a grasp
+            that a close neighbour blocks until that neighbour has gone).
         in_place_m: an object this close to its goal is already in place.
         grow_px: goal regions are grown by this many pixels before testing overlap.
         overlap_px: fewer overlapping pixels than this do not count as occupying.
@@ -117,6 +120,7 @@ def plan_moves(
     plan = Plan()
     fixed_set = set(int(i) for i in fixed)
     settled = set(int(i) for i in done)
+    later = set(int(i) for i in defer)
     pending: dict[int, int] = {}
     for obj, k in sorted(target_of.items()):
         if obj in settled:
@@ -142,7 +146,7 @@ def plan_moves(
         return [o for o, occ in occupancy.items() if o != obj and int((occ & region).sum()) >= overlap_px]
 
     while pending and len(plan.moves) < limit:
-        ready = [o for o in sorted(pending, key=lambda o: pending[o]) if not blockers(o)]
+        ready = [o for o in sorted(pending, key=lambda o: (o in later, pending[o])) if not blockers(o)]
         if ready:
             obj = ready[0]
             k = pending.pop(obj)

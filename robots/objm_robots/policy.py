@@ -5,7 +5,9 @@ matcher's assignment, the policy asks the planner for the move sequence, runs it
 move (an antipodal grasp from the latest depth image, carried to the goal or a buffer),
 sends the arm home, takes a new image, re-segments it, follows every object to its new
 region and plans again. A grasp that misses, or an object that does not land where it
-should, is retried up to ``grasp_retries`` times; then the object is skipped.
+should, is retried up to ``grasp_retries`` times; then the object is skipped. An object
+whose grasp would put the hand on a close neighbour (an occluded object standing just
+behind a taller one) waits until the planner's other moves have been made.
 """
 
 from __future__ import annotations
@@ -135,18 +137,26 @@ class RearrangePolicy:
         goal_regions = [Region(g, gl.xy) for g, gl in zip(goals, goal_located)]
         target_of = {int(s): k for k, s in enumerate(assignment) if int(s) >= 0}
         fixed: set[int] = set()
+        # Objects whose grasp a close neighbour blocks (an occluded scene's pair): the others go first.
+        deferred: set[int] = set()
         limit = self.max_moves if self.max_moves is not None else 3 * len(masks) + 2
-        for _ in range(limit):
+        moves = 0
+        while moves < limit:
             t0 = time.perf_counter()
             plan = plan_moves([Region(m, loc.xy) for m, loc in zip(masks, located)], goal_regions, assignment,
                               free=self.free, pixel_to_xy=self.to_xy, reachable=self.reachable,
-                              fixed=sorted(fixed), done=sorted(res.done))
+                              fixed=sorted(fixed), done=sorted(res.done), defer=sorted(deferred))
             env.timer.add("planning", time.perf_counter() - t0)
             res.done.update(plan.in_place)
             res.skipped = dict(plan.skipped)
             if not plan.moves:
                 break
             mv = plan.moves[0]
+            if mv.obj not in deferred and any(m.obj != mv.obj for m in plan.moves) \
+                    and not self._grasp_clear(masks[mv.obj], res.last):
+                deferred.add(mv.obj)
+                continue
+            moves += 1
             event = self._execute(mv, masks[mv.obj], located[mv.obj],
                                   goal_located[mv.goal] if mv.goal is not None else None, res)
             # Look again: follow every object to where it is now.
@@ -200,6 +210,14 @@ class RearrangePolicy:
             if obj not in res.done and obj not in res.skipped and obj in fixed:
                 res.skipped[obj] = "grasp failed too often"
         return res
+
+    def _grasp_clear(self, mask: np.ndarray, obs: Render | None) -> bool:
+        """Whether the object's grasp in ``obs`` keeps the hand clear of its neighbours."""
+        if obs is None:
+            return True
+        with self.env.timer.time("perception"):
+            grasp = self.env.plan_grasp(obs.depth, mask, obs.camera, self.top_z)
+        return grasp is None or bool(grasp.clear)
 
     def _execute(self, mv: Any, mask: np.ndarray, here: Located, goal: Located | None,
                  res: PolicyResult) -> dict[str, Any]:

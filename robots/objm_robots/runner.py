@@ -30,6 +30,7 @@ from objm_robots.episode import STAGES, run_episode
 from objm_robots.pictures import save_matches, save_overview, save_rollout
 from objm_robots.table3 import paper_row
 from objm_robots.tasks.rearrange import RearrangeTask
+from objm_robots.world.occlusion import OCCLUDED_BELOW
 
 __all__ = ["run_rearrangement", "read_episodes", "summarise", "EPISODES"]
 
@@ -68,7 +69,8 @@ def read_episodes(path: Path) -> dict[int, dict[str, Any]]:
 def _task(cfg: DictConfig) -> RearrangeTask:
     scene = OmegaConf.to_container(cfg.scene, resolve=True) if cfg.get("scene") is not None else {}
     assert isinstance(scene, dict)
-    known = {"n_objects", "setting", "rearrangements_per_goal", "catalogue", "gap", "placement_radius", "settle_s"}
+    known = {"n_objects", "setting", "rearrangements_per_goal", "catalogue", "gap", "placement_radius", "settle_s",
+             "occlusion"}
     unknown = sorted(set(scene) - known)
     if unknown:
         raise ConfigError(f"unknown scene setting(s) {unknown}", hint=f"valid: {', '.join(sorted(known))}")
@@ -131,7 +133,7 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
                 if pictures:
                     title = (f"episode {i}: {rec['objects_in_place']}/{rec['n_objects']} objects within "
                              f"{task.success_m * 100:g} cm, matching {rec['matching']['correct']}/"
-                             f"{rec['matching']['valid']}")
+                             f"{rec['matching']['valid']}{_occlusion_note(rec)}")
                     save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title)
                     save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct)
                 if record:
@@ -169,6 +171,9 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
     })
     results["timings_s"]["wall"] = round(time.perf_counter() - t_start, 3)
     rd.write_results(results)
+    m = results["metrics"]
+    log.info("occlusion: %d object(s) less than 95%% visible in the first image, in %d of %d episode(s)",
+             m["occluded_objects"], m["episodes_with_occlusion"], results["episodes"])
     return results
 
 
@@ -191,6 +196,7 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
     failures = Counter(_reason(o["failure"]) for r in records for o in r["objects"] if o["failure"])
     failures.update(f"matching failed: {r['matching']['error']}" for r in records if r["matching"].get("error"))
     n = len(records)
+    occluded = [r.get("occluded_objects", 0) for r in records]
     return {
         "metrics": {
             "accuracy": correct / valid if valid else None,
@@ -203,6 +209,11 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
             "episodes_succeeded": sum(bool(r["success"]) for r in records),
             "mean_error_cm": round(float(np.mean(errors)), 3) if errors else None,
             "median_error_cm": round(float(np.median(errors)), 3) if errors else None,
+            # Objects less than 95 % visible in their episode's first image, and the episodes with any.
+            "occluded_objects": sum(occluded),
+            "episodes_with_occlusion": sum(k > 0 for k in occluded),
+            "occluded_in_place": sum(bool(o["success"]) for r in records for o in r["objects"]
+                                     if _occluded(o)),
         },
         "n_problems": n,  # one matching problem per episode (results readers expect it)
         "episodes": n,
@@ -223,11 +234,24 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
             "episode": r["episode"], "success": r["success"], "matching_correct": r["matching"]["correct"],
             "matching_valid": r["matching"]["valid"], "steps": r["steps"], "grasp_attempts": r["grasp_attempts"],
             "grasp_failures": r["grasp_failures"], "seconds": r["seconds"],
-            "objects": [{"label": o["label"], "error_cm": o["error_cm"], "success": o["success"]}
-                        for o in r["objects"]],
+            "occluded_objects": r.get("occluded_objects", 0),
+            "objects": [{"label": o["label"], "error_cm": o["error_cm"], "success": o["success"],
+                         "visible_fraction": o.get("visible_fraction")} for o in r["objects"]],
         } for r in records],
         "timings_s": {**seconds, "per_episode": round(seconds["total"] / n, 3) if n else None},
     }
+
+
+def _occluded(obj: dict[str, Any]) -> bool:
+    """Whether an object record was measured less than 95 % visible in the first image."""
+    f = obj.get("visible_fraction")
+    return f is not None and f < OCCLUDED_BELOW
+
+
+def _occlusion_note(rec: dict[str, Any]) -> str:
+    """``", occluded: domino 91% visible"`` for an overview's title (empty when nothing is hidden)."""
+    hidden = [f"{o['label']} {100 * o['visible_fraction']:.0f}% visible" for o in rec["objects"] if _occluded(o)]
+    return f", occluded: {', '.join(hidden)}" if hidden else ""
 
 
 def _reason(text: str) -> str:

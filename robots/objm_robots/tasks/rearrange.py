@@ -4,9 +4,12 @@ A goal scene of 2–10 objects of distinct classes is drawn from the catalogue, 
 and photographed; then the current scene holds the same objects (``same_instance``) or
 their twins (``cross_instance``) at other, independently drawn poses. The table's gap
 between objects keeps scenes uncluttered (room for the fingers), as in the paper's
-protocol. The scene depends only on (seed, episode index): goal ``g = index //
-rearrangements_per_goal`` fixes the goal, and each of its rearrangements draws its own
-current scene.
+protocol, which also has occasional occlusion but no dense clutter: with probability
+``occlusion`` a current scene stands one object close behind a taller one, radially
+outward from the overhead camera's nadir, so that the tall one hides a strip of it
+(:mod:`objm_robots.world.occlusion`). The scene depends only on (seed, episode index):
+goal ``g = index // rearrangements_per_goal`` fixes the goal, and each of its
+rearrangements draws its own current scene.
 """
 
 from __future__ import annotations
@@ -22,12 +25,15 @@ import numpy as np
 from objm.errors import ConfigError, DataError
 from objm_robots.tasks.base import OracleTarget, Task, body_centre, centre_offset
 from objm_robots.world import Render, Table, load_catalogue
+from objm_robots.world.occlusion import OCCLUDED_BELOW, sample_occluded_slots, visible_fractions
 from objm_robots.world.scene import sample_slots
 
 __all__ = ["RearrangeTask", "Episode", "SETTINGS", "GRASPABLE_CATALOGUE"]
 
 #: Bump when scene sampling changes (the same seed then gives other scenes).
-TASK_VERSION = 1
+#: 2: every current scene first draws its occlusion coin (``occlusion``); occluded layouts
+#: come from a stream of their own (word 2).
+TASK_VERSION = 2
 #: A word no other seed stream of objm uses, so rearrangement scenes never share a
 #: random stream with the matching datasets' problems.
 _STREAM = 0x7EA22A
@@ -36,6 +42,9 @@ SETTINGS = ("same_instance", "cross_instance")
 GRASPABLE_CATALOGUE = Path(__file__).with_name("graspable.yaml")
 # Fractions of the gap tried in turn when a scene's objects do not fit the table with it.
 _GAP_SHRINK = (1.0, 0.8, 0.6, 0.4)
+#: Clearance between an occluder and the object it partly hides (metres): the 1-1.5 cm a
+#: taller neighbour hides from 1.2 m must fall on the object, and the two must never touch.
+OCCLUSION_GAP = 0.003
 
 
 @dataclass
@@ -54,6 +63,11 @@ class Episode:
         goal: the goal image (overhead RGB-D, seg of body ids).
         goal_seg: the goal image's seg as object indices (-1 = not an object).
         initial: the first image of the current scene.
+        offsets: each current object's centre offset in its body frame.
+        occluder: index of the object placed to hide part of another (``None`` when the
+            scene was drawn without occlusion); ``occluded``: that other object's index.
+        visible_fractions: per current object, the fraction of its pixels that shows in
+            ``initial`` (pixels seen / pixels it covers with the other objects out of the way).
     """
 
     index: int
@@ -69,6 +83,14 @@ class Episode:
     goal_seg: np.ndarray
     initial: Render | None = None
     offsets: list[np.ndarray] = field(default_factory=list)
+    occluder: int | None = None
+    occluded: int | None = None
+    visible_fractions: list[float] = field(default_factory=list)
+
+    @property
+    def occluded_objects(self) -> list[int]:
+        """Indices of the current objects less than 95 % visible in the first image."""
+        return [j for j, f in enumerate(self.visible_fractions) if f < OCCLUDED_BELOW]
 
 
 class RearrangeTask(Task):
@@ -84,12 +106,15 @@ class RearrangeTask(Task):
         gap: least clearance between objects (metres): room for the fingers.
         placement_radius: objects stand inside this disc around the table centre (metres).
         settle_s: seconds of physics that let a new scene come to rest.
+        occlusion: probability that a current scene stands one object close behind a taller
+            one, partly hidden from the overhead camera (one such pair per scene at most;
+            no occlusion where no pair fits).
     """
 
     def __init__(self, n_objects: int | Sequence[int] = 4, setting: str = "same_instance",
                  rearrangements_per_goal: int = 1, success_cm: float = 3.0,
                  catalogue: str | os.PathLike | None = None, gap: float = 0.05, placement_radius: float = 0.27,
-                 settle_s: float = 0.5) -> None:
+                 settle_s: float = 0.5, occlusion: float = 0.5) -> None:
         if setting not in SETTINGS:
             raise ConfigError(f"scene.setting={setting!r} is not valid; use one of: {', '.join(SETTINGS)}")
         self.catalogue = load_catalogue(catalogue if catalogue is not None else GRASPABLE_CATALOGUE)
@@ -100,6 +125,10 @@ class RearrangeTask(Task):
             raise ConfigError(f"scene.rearrangements_per_goal={rearrangements_per_goal!r} must be an integer >= 1")
         if isinstance(success_cm, bool) or not isinstance(success_cm, (int, float)) or success_cm <= 0:
             raise ConfigError(f"success_cm={success_cm!r} must be a positive number (centimetres)")
+        if isinstance(occlusion, bool) or not isinstance(occlusion, (int, float)) or not 0 <= occlusion <= 1:
+            raise ConfigError(f"scene.occlusion={occlusion!r} must be a probability between 0 and 1",
+                              hint="e.g. scene.occlusion=0.5; 0 = never")
+        self.occlusion = float(occlusion)
         self.setting = setting
         self.rearrangements_per_goal = rearrangements_per_goal
         self.success_m = float(success_cm) / 100.0
@@ -148,7 +177,13 @@ class RearrangeTask(Task):
         goal_scene = world.scene(goal_ids, self._slots(world, rng, goal_ids))
         # Each rearrangement of goal g draws its own current layout.
         cur_rng = self._rng(seed, 1, g, r)
-        cur_scene = world.scene(cur_ids, self._slots(world, cur_rng, cur_ids))
+        # The coin is always drawn, and an occluded layout has a stream of its own, so a
+        # scene drawn without occlusion (coin or no fitting pair) is the same whatever the
+        # probability.
+        occlude = float(cur_rng.uniform()) < self.occlusion
+        pair = self._occluded_slots(world, self._rng(seed, 2, g, r), cur_ids, env) if occlude else None
+        cur_slots = pair[0] if pair is not None else self._slots(world, cur_rng, cur_ids)
+        cur_scene = world.scene(cur_ids, cur_slots)
 
         goal_bodies = [world.arrange(goal_scene)[i] for i in goal_ids]
         env.activate(goal_bodies)
@@ -165,10 +200,42 @@ class RearrangeTask(Task):
                      goal_instances=goal_ids, current_instances=cur_ids, bodies=bodies,
                      goal_centres=np.array([c for c, _ in poses]), goal_yaws=[y for _, y in poses],
                      goal=goal, goal_seg=goal_seg,
-                     offsets=[offsets.get(b) if b in offsets else centre_offset(cid, b) for b in bodies])
-        ep.initial = env.observe()
+                     offsets=[offsets.get(b) if b in offsets else centre_offset(cid, b) for b in bodies],
+                     occluder=pair[1][0] if pair is not None else None,
+                     occluded=pair[1][1] if pair is not None else None)
         self.episode = ep
+        ep.initial = env.observe()
+        ep.visible_fractions = self.visible_fractions(env, ep.initial.seg)
         return ep
+
+    def visible_fractions(self, env: Any, seg: np.ndarray) -> list[float]:
+        """Per current object, the fraction of its pixels that ``seg`` shows.
+
+        Each object is rendered alone from the overhead camera (the others moved out of
+        sight; the simulation's state is saved before and restored after, bit for bit, with
+        no physics step between), so the simulation goes on as if nothing had been measured.
+
+        Args:
+            env: the environment (its overhead camera and renderer).
+            seg: a seg buffer of body ids from that camera (e.g. ``Episode.initial.seg``).
+
+        Returns:
+            One fraction per object, in object order (1.0 = nothing hides it).
+        """
+        bodies = self._require().bodies
+        fractions = visible_fractions(env.client, bodies, seg, lambda: env.render(env.camera, shadows=False).seg)
+        return [round(f, 4) for f in fractions]  # as recorded, so counts agree with the records
+
+    def _occluded_slots(self, world: Any, rng: np.random.Generator, instances: list[str],
+                        env: Any) -> tuple[list[Any], tuple[int, int]] | None:
+        """A layout with one object partly hidden behind a taller one, or ``None`` if none fits."""
+        extents = [world.footprint(i).half_extents for i in instances]
+        maps = [world.height_map(i) for i in instances]
+        cam = env.camera
+        height = float(cam.eye[2]) - self.table.top_z
+        return sample_occluded_slots(rng, extents, maps, self.table, camera_height=height, near_gap=OCCLUSION_GAP,
+                                     nadir=(float(cam.eye[0]), float(cam.eye[1])),
+                                     fill_gaps=[self.table.gap * shrink for shrink in _GAP_SHRINK])
 
     def _slots(self, world: Any, rng: np.random.Generator, instances: list[str]) -> list[Any]:
         """Non-overlapping slots; many large objects that do not fit with the full gap get a

@@ -7,6 +7,8 @@
 - :mod:`~objm_robots.world.render`: :func:`render` → :class:`Render` (RGB, depth, seg).
 - :mod:`~objm_robots.world.appearance`: table texture, background colour and lighting.
 - :mod:`~objm_robots.world.cache`: the on-disk render cache and its keys.
+- :mod:`~objm_robots.world.occlusion`: perspective occlusion under the overhead camera
+  (occluded layouts, measured visible fractions).
 """
 
 from objm_robots.world.appearance import Appearance, sample_appearance, sample_lighting
@@ -14,7 +16,7 @@ from objm_robots.world.cache import RENDER_VERSION, RenderCache, render_key
 from objm_robots.world.camera import Camera
 from objm_robots.world.catalogue import BUILTIN_CATALOGUE, Catalogue, ObjectClass, ObjectInstance, load_catalogue
 from objm_robots.world.render import Lighting, Render, render
-from objm_robots.world.scene import Footprint, Placement, SceneSpec, Slot, Table, place, sample_slots
+from objm_robots.world.scene import Footprint, HeightMap, Placement, SceneSpec, Slot, Table, place, sample_slots
 from objm_robots.world.world import World
 
 __all__ = [
@@ -23,6 +25,7 @@ __all__ = [
     "Camera",
     "Catalogue",
     "Footprint",
+    "HeightMap",
     "Lighting",
     "ObjectClass",
     "ObjectInstance",

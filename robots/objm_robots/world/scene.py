@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from objm.errors import DataError
 
-__all__ = ["Table", "Footprint", "Slot", "Placement", "SceneSpec", "sample_slots", "place"]
+__all__ = ["Table", "Footprint", "HeightMap", "Slot", "Placement", "SceneSpec", "sample_slots", "place"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,32 @@ class Footprint:
 
 
 @dataclass(frozen=True)
+class HeightMap:
+    """An upright object's top surface seen straight from above, at yaw 0.
+
+    Attributes:
+        heights: (ny, nx) height of the object above its bottom at each grid point
+            (metres; 0 where a vertical ray misses it).
+        origin: (x, y) of grid point [0, 0] relative to the footprint centre.
+        step: grid spacing (metres).
+    """
+
+    heights: np.ndarray
+    origin: tuple[float, float]
+    step: float
+
+    def at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Heights at footprint-frame points (nearest grid point; 0 off the grid)."""
+        i = np.rint((np.asarray(y) - self.origin[1]) / self.step).astype(np.int64)
+        j = np.rint((np.asarray(x) - self.origin[0]) / self.step).astype(np.int64)
+        ny, nx = self.heights.shape
+        inside = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
+        out = np.zeros(np.shape(i), dtype=np.float64)
+        out[inside] = self.heights[i[inside], j[inside]]
+        return out
+
+
+@dataclass(frozen=True)
 class Slot:
     """A place on the table: footprint centre, yaw (radians) and the box it reserves."""
 
@@ -125,6 +151,7 @@ def sample_slots(
     *,
     tries_per_object: int = 200,
     restarts: int = 50,
+    fixed: Mapping[int, Slot] | None = None,
 ) -> list[Slot]:
     """Draw non-overlapping slots with random yaw inside the table's placement disc.
 
@@ -138,6 +165,9 @@ def sample_slots(
         table: the table (placement radius and gap).
         tries_per_object: positions tried per object before restarting.
         restarts: layouts tried before giving up.
+        fixed: slots already decided, by object index (e.g. an occluding pair); they are
+            kept as they are, and the other objects keep ``table.gap`` from them. Without
+            it the draws are exactly those of a layout with nothing fixed.
 
     Returns:
         One :class:`Slot` per object, in the order of ``half_extents``.
@@ -146,10 +176,11 @@ def sample_slots(
         DataError: if the objects do not fit (too many or too large for the table).
     """
     n = len(half_extents)
-    order = sorted(range(n), key=lambda k: -half_extents[k][0] * half_extents[k][1])
+    fixed = dict(fixed or {})
+    order = sorted((k for k in range(n) if k not in fixed), key=lambda k: -half_extents[k][0] * half_extents[k][1])
     radius = table.placement_radius
     for _ in range(restarts):
-        slots: dict[int, Slot] = {}
+        slots: dict[int, Slot] = dict(fixed)
         for k in order:
             hx, hy = half_extents[k]
             reach = math.hypot(hx, hy)

@@ -27,13 +27,15 @@ from objm_robots.world.appearance import Appearance, resolve_texture
 from objm_robots.world.camera import Camera
 from objm_robots.world.catalogue import Catalogue, ObjectInstance
 from objm_robots.world.render import Lighting, Render, render
-from objm_robots.world.scene import Footprint, Placement, SceneSpec, Slot, Table, place, sample_slots
+from objm_robots.world.scene import Footprint, HeightMap, Placement, SceneSpec, Slot, Table, place, sample_slots
 
 __all__ = ["World"]
 
 # Parked bodies sit on a grid this far below the world origin (metres), one metre apart,
 # so that they never overlap each other if a robot simulation steps physics.
 _PARK_Z = -20.0
+# Where an object stands upright, alone, while vertical rays measure its height map.
+_PROBE_Z = -60.0
 
 
 class World:
@@ -67,6 +69,7 @@ class World:
             on_connect(self.client)
         self._bodies: dict[str, int] = {}
         self._footprints: dict[str, Footprint] = {}
+        self._height_maps: dict[str, HeightMap] = {}
         self._textures: dict[Path, int] = {}
         self._placed: set[str] = set()
         self._build_table()
@@ -129,6 +132,47 @@ class World:
         """An instance's footprint when upright at yaw 0 (loads it if needed)."""
         self.body(instance_id)
         return self._footprints[instance_id]
+
+    def height_map(self, instance_id: str, step: float = 0.002) -> HeightMap:
+        """An instance's top surface when upright at yaw 0, from vertical rays at its collision shape.
+
+        The body is stood alone far below the table for the rays and then put back where
+        it was (pose and velocity), so the simulation is not disturbed. Pure geometry: the
+        same instance always gives the same map.
+
+        Args:
+            instance_id: catalogue id.
+            step: grid spacing (metres).
+
+        Returns:
+            The :class:`~objm_robots.world.scene.HeightMap` (cached per world).
+        """
+        key = f"{instance_id}@{step}"
+        if key not in self._height_maps:
+            cid, body, fp = self.client, self.body(instance_id), self.footprint(instance_id)
+            saved = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+            velocity = p.getBaseVelocity(body, physicsClientId=cid)
+            orn = p.getQuaternionFromEuler([math.radians(a) for a in self.catalogue.instance(instance_id).rpy])
+            p.resetBasePositionAndOrientation(body, [0.0, 0.0, _PROBE_Z], orn, physicsClientId=cid)
+            try:
+                (hx, hy), (cx, cy) = fp.half_extents, fp.centre
+                xs, ys = np.arange(-hx, hx + 1e-9, step), np.arange(-hy, hy + 1e-9, step)
+                gx, gy = np.meshgrid(xs + cx, ys + cy)
+                bottom = _PROBE_Z + fp.bottom
+                starts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, bottom + fp.height + 0.05)], axis=1)
+                ends = starts.copy()
+                ends[:, 2] = bottom - 0.01
+                hits = []
+                for k in range(0, len(starts), 4096):  # pybullet's batch limit is higher; stay well below it
+                    hits += p.rayTestBatch(starts[k:k + 4096].tolist(), ends[k:k + 4096].tolist(),
+                                           physicsClientId=cid)
+                z = np.array([h[3][2] - bottom if h[0] == body else 0.0 for h in hits]).reshape(gx.shape)
+            finally:
+                p.resetBasePositionAndOrientation(body, saved[0], saved[1], physicsClientId=cid)
+                p.resetBaseVelocity(body, velocity[0], velocity[1], physicsClientId=cid)
+            self._height_maps[key] = HeightMap(heights=np.clip(z, 0.0, None), origin=(float(-hx), float(-hy)),
+                                               step=float(step))
+        return self._height_maps[key]
 
     def sample_slots(self, rng: np.random.Generator, groups: Sequence[Iterable[str]]) -> list[Slot]:
         """Non-overlapping slots, one per group of instances that will share it.
