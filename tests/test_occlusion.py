@@ -189,6 +189,8 @@ def test_runs_record_visible_fractions_and_count_occluded_objects(tmp_path, cli,
     assert results["metrics"]["occluded_objects"] == 1 and results["metrics"]["episodes_with_occlusion"] == 1
     assert [o["visible_fraction"] for o in results["per_episode"][0]["objects"]] == fractions
     assert results["per_episode"][0]["occluded_objects"] == 1
+    in_place = results["metrics"]["occluded_in_place"]
+    assert f"occluded objects  │ 1 in 1 episode(s), {in_place} of them in place" in out
 
 
 def test_an_object_whose_grasp_a_neighbour_blocks_is_moved_after_the_others():
