@@ -54,8 +54,9 @@ def print_results(results: dict[str, Any]) -> None:
          f"mean {m['mean_error_cm']:.2f} cm, median {m['median_error_cm']:.2f} cm"),
     ]
     if m.get("occluded_objects") is not None:  # results of runs before scene.occlusion have none
-        rows.append(("occluded objects", f"{m['occluded_objects']} in {m['episodes_with_occlusion']} episode(s), "
-                                         f"{m['occluded_in_place']} of them in place"))
+        rows.append(("occluded objects", "none" if not m["occluded_objects"] else
+                     f"{m['occluded_objects']} in {m['episodes_with_occlusion']} episode(s), "
+                     f"{m['occluded_in_place']} of them in place"))
     for key, value in rows:
         table.add_row(key, value)
     out.print(table)
