@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from objm.checkpoints import UnreadableCheckpointError, load_state_dict as read_state_dict
 from objm.errors import ConfigError
 from objm_robots.grasping import FINGER_TIP_BELOW, Grasp, mask_points, principal_axes
 from objm_robots.panda.gripper import MAX_WIDTH
@@ -77,23 +78,10 @@ def load_state_dict(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise ConfigError(f"robot.ggcnn_weights: no file at {p}", hint=_HOW)
     try:
-        if p.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
-            state = load_file(str(p))
-        else:
-            import torch
-
-            state = torch.load(str(p), map_location="cpu", weights_only=True)
-    except Exception as exc:  # pickled whole models and corrupt files end up here
-        raise ConfigError(f"robot.ggcnn_weights: {p} is not a readable state dict "
-                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})",
+        return read_state_dict(p)
+    except UnreadableCheckpointError as exc:  # pickled whole models and corrupt files end up here
+        raise ConfigError(f"robot.ggcnn_weights: {p} is not a readable state dict ({exc.reason})",
                           hint="pass the *_statedict.pt file, not the pickled model") from None
-    if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
-        state = state["state_dict"]
-    if not isinstance(state, dict):
-        raise ConfigError(f"robot.ggcnn_weights: {p} holds a {type(state).__name__}, not a state dict", hint=_HOW)
-    return state
 
 
 class GGCNNGrasper:

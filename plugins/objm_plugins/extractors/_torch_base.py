@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from objm.checkpoints import load_state_dict
 from objm.devices import resolve_device, resolve_dtype
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
@@ -50,48 +51,6 @@ def _positive_int(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ConfigError(f"{name} must be a positive integer, got {value!r}", hint=f"e.g. {name}=64")
     return int(value)
-
-
-def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
-    """Tensors of a checkpoint, loaded without running pickled code.
-
-    safetensors files are read with :mod:`safetensors`; anything else with
-    ``torch.load(weights_only=True)``, which refuses pickled objects other than tensors
-    and plain containers. A ``state_dict`` / ``model`` wrapper and DataParallel's
-    ``module.`` prefixes are removed.
-
-    Args:
-        path: the checkpoint.
-
-    Returns:
-        name → tensor.
-
-    Raises:
-        DataError: the file cannot be read as a tensors-only checkpoint.
-    """
-    import torch
-
-    path = Path(path)
-    try:
-        if path.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
-            data: Any = load_file(str(path), device="cpu")
-        else:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # corrupt file, or a pickle with code in it
-        raise DataError(f"cannot load checkpoint {path} safely: {type(exc).__name__}: "
-                        f"{' '.join(str(exc).split())[:200]}",
-                        hint="objm loads safetensors or tensors-only torch files; re-download it") from None
-    for wrapper in ("state_dict", "model", "model_state_dict"):
-        if isinstance(data, dict) and isinstance(data.get(wrapper), dict):
-            data = data[wrapper]
-            break
-    if not isinstance(data, dict) or not data:
-        raise DataError(f"checkpoint {path} holds no tensors")
-    if all(str(k).startswith("module.") for k in data):
-        data = {k[len("module."):]: v for k, v in data.items()}
-    return data
 
 
 def crop_to_pil(crop: Crop, background: str = "keep", fill: tuple[int, int, int] = (0, 0, 0)) -> Any:

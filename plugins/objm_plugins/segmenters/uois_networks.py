@@ -213,33 +213,22 @@ def load_uois_checkpoint(kind: str, path: str | Path, key: str, how: str) -> Any
         CheckpointsMissingError: there is no file at ``path`` (exit code 2).
         DataError: the file is unreadable, or not a checkpoint of this network.
     """
+    from objm.checkpoints import UnreadableCheckpointError, load_state_dict
+
     p = Path(path).expanduser()
     if not p.is_file():
         raise CheckpointsMissingError(f"{key}: no file at {p}", hint=how)
     try:
-        if p.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
-            state = load_file(str(p))
-        else:
-            import torch
-
-            state = torch.load(str(p), map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated downloads, pickled whole models, HTML error pages
-        raise DataError(f"{key}: {p} is not a readable checkpoint "
-                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})", hint=how) from None
-    if isinstance(state, dict) and isinstance(state.get("model"), dict):
-        state = state["model"]
-    if not isinstance(state, dict) or not state:
-        raise DataError(f"{key}: {p} holds a {type(state).__name__}, not a state dict", hint=how)
-    state = {(k[len("module."):] if k.startswith("module.") else k): v for k, v in state.items()}
+        state = load_state_dict(p)  # unwraps {"model": …} and DataParallel's "module." prefixes
+    except UnreadableCheckpointError as exc:  # truncated downloads, pickled whole models, HTML error pages
+        raise DataError(f"{key}: {p} is not a readable checkpoint ({exc.reason})", hint=how) from None
     first = state.get("encoder.layer1.layer1.conv1.weight")
     channels = {"dsn": 3, "rrn": 4}[kind]
     what = {"dsn": "Depth Seeding Network", "rrn": "Region Refinement Network"}[kind]
     if first is None or getattr(first, "ndim", 0) != 4 or first.shape[1] != channels:
         raise DataError(f"{key}: {p} is not a UOIS {what} checkpoint (its first layer "
-                          f"{'is missing' if first is None else 'takes ' + str(first.shape[1]) + ' channels'}, "
-                          f"the {kind.upper()}'s takes {channels})", hint=how)
+                        f"{'is missing' if first is None else 'takes ' + str(first.shape[1]) + ' channels'}, "
+                        f"the {kind.upper()}'s takes {channels})", hint=how)
     net = (build_dsn if kind == "dsn" else build_rrn)(int(first.shape[0]))
     own = net.state_dict()
     missing = sorted(set(own) - set(state))
@@ -247,6 +236,6 @@ def load_uois_checkpoint(kind: str, path: str | Path, key: str, how: str) -> Any
     wrong = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(getattr(state[k], "shape", ())))
     if missing or unexpected or wrong:
         raise DataError(f"{key}: {p} is not a UOIS {what} checkpoint (missing {missing[:3]}, unexpected "
-                          f"{unexpected[:3]}, other shapes {wrong[:3]})", hint=how)
+                        f"{unexpected[:3]}, other shapes {wrong[:3]})", hint=how)
     net.load_state_dict(state)
     return net.eval()
