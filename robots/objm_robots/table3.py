@@ -12,6 +12,8 @@ from typing import Any, Iterable
 
 import yaml
 
+from objm.console import percent
+
 __all__ = ["PAPER_TABLE3", "paper_table", "paper_row", "table3"]
 
 PAPER_TABLE3 = Path(__file__).with_name("paper_table3.yaml")
@@ -74,11 +76,7 @@ def table3(results: Iterable[dict[str, Any]]) -> tuple[list[str], list[list[str]
             paper = res.get("paper") or paper_row(res.get("matcher", name), res.get("matcher_config"), s)
             if paper:
                 cells[1] = paper["row"]
-            cells += [_pct(m.get("accuracy")), f"{paper['accuracy']:.1f}%" if paper else "-",
-                      _pct(m.get("object_success")), _pct(m.get("episode_success"))]
+            cells += [percent(m.get("accuracy")), f"{paper['accuracy']:.1f}%" if paper else "-",
+                      percent(m.get("object_success")), percent(m.get("episode_success"))]
         rows.append(cells)
     return header, rows
-
-
-def _pct(x: float | None) -> str:
-    return "n/a" if x is None else f"{100 * x:.1f}%"

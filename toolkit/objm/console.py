@@ -13,7 +13,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-__all__ = ["out", "err", "progress"]
+__all__ = ["out", "err", "progress", "percent"]
 
 #: Tables and results (what a user may pipe).
 out = Console(soft_wrap=True)
@@ -34,3 +34,8 @@ def progress(transient: bool = False) -> Progress:
         console=err,
         transient=transient,
     )
+
+
+def percent(fraction: float | None) -> str:
+    """A fraction as a table cell: ``0.125`` → ``12.5%``, None → ``n/a``."""
+    return "n/a" if fraction is None else f"{100 * fraction:.1f}%"

@@ -7,6 +7,7 @@ from typing import Any
 import typer
 
 from objm.cli.hydra_command import hydra_command, print_sweep_table, sweep_job_count as _count
+from objm.console import percent
 
 
 OVERRIDES_HELP = "Hydra overrides, e.g. dataset=sim prompts=ensemble matcher.model=ViT-B-32 hydra.run.dir=DIR."
@@ -26,10 +27,6 @@ def register(app: typer.Typer) -> None:
     )
 
 
-def _pct(value: Any) -> str:
-    return "n/a" if value is None else f"{100 * value:.1f}%"
-
-
 def print_results(results: dict[str, Any]) -> None:
     """One classify run: per-class and overall top-1/top-5 beside random guessing, and where results.json is."""
     from rich.table import Table
@@ -41,15 +38,15 @@ def print_results(results: dict[str, Any]) -> None:
     for col in ("class", "crops", "top-1", "top-5"):
         per_class.add_column(col, justify="left" if col == "class" else "right")
     for label, row in m["per_class"].items():
-        per_class.add_row(label, str(row["n"]), _pct(row["top1"]), _pct(row["top5"]))
+        per_class.add_row(label, str(row["n"]), percent(row["top1"]), percent(row["top5"]))
     out.print(per_class)
     prompts = (results.get("choices") or {}).get("prompts") or results.get("prompts")
     table = Table(title=f"objm classify: {m['n_crops']} crops, {m['n_classes']} classes", header_style="bold")
     for col in ("prompts", "top-1", "top-5"):
         table.add_column(col, justify="left" if col == "prompts" else "right")
-    table.add_row(str(prompts), f"{_pct(m['top1'])}  ({m['correct_top1']}/{m['n_crops']})",
-                  f"{_pct(m['top5'])}  ({m['correct_top5']}/{m['n_crops']})")
-    table.add_row("random guess", _pct(m["random_top1"]), _pct(m["random_top5"]), style="dim")
+    table.add_row(str(prompts), f"{percent(m['top1'])}  ({m['correct_top1']}/{m['n_crops']})",
+                  f"{percent(m['top5'])}  ({m['correct_top5']}/{m['n_crops']})")
+    table.add_row("random guess", percent(m["random_top1"]), percent(m["random_top5"]), style="dim")
     out.print(table)
     if results.get("weights") == "random":
         out.print("[yellow]warning:[/] random weights — not a pretrained result")
@@ -60,5 +57,5 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
     """A table over every job of a classify multirun; returns the failed jobs' :class:`JobFailure`."""
     failures, _ = print_sweep_table(
         job_returns, f"objm classify sweep: {_count(job_returns)} job(s)", ["top-1", "top-5"],
-        lambda results: [_pct(results["metrics"]["top1"]), _pct(results["metrics"]["top5"])])
+        lambda results: [percent(results["metrics"]["top1"]), percent(results["metrics"]["top5"])])
     return failures

@@ -7,6 +7,7 @@ from typing import Any
 import typer
 
 from objm.cli.hydra_command import hydra_command, print_sweep_table, sweep_job_count as _count
+from objm.console import percent
 
 OVERRIDES_HELP = ("Hydra overrides, e.g. matcher=colour_hist segmenter=depth_tabletop scene.n_objects=6 "
                   "scene.setting=cross_instance episodes=3 hydra.run.dir=DIR.")
@@ -26,10 +27,6 @@ def register(app: typer.Typer) -> None:
     )
 
 
-def _pct(x: Any) -> str:
-    return "n/a" if x is None else f"{100 * x:.1f}%"
-
-
 def print_results(results: dict[str, Any]) -> None:
     """One run: matching accuracy beside the paper's, rearrangement success, what failed, results.json."""
     from rich.table import Table
@@ -45,11 +42,11 @@ def print_results(results: dict[str, Any]) -> None:
         ("matcher", str(results.get("choices", {}).get("matcher", results["matcher"]))),
         ("segmenter", str(results["segmenter"])),
         ("setting", f"{results['setting']}, {results['n_objects']} objects, {results['episodes']} episode(s)"),
-        ("matching accuracy", f"{_pct(m['accuracy'])} ({m['correct']}/{m['valid']})"),
+        ("matching accuracy", f"{percent(m['accuracy'])} ({m['correct']}/{m['valid']})"),
         ("paper (Table III)", f"{paper['accuracy']:.1f}% ({paper['row']}, real robot)" if paper else "-"),
-        ("objects in place", f"{_pct(m['object_success'])} ({m['objects_in_place']}/{m['objects']}, "
+        ("objects in place", f"{percent(m['object_success'])} ({m['objects_in_place']}/{m['objects']}, "
                              f"within {results['success_cm']:g} cm)"),
-        ("episode success", f"{_pct(m['episode_success'])} ({m['episodes_succeeded']}/{results['episodes']})"),
+        ("episode success", f"{percent(m['episode_success'])} ({m['episodes_succeeded']}/{results['episodes']})"),
         ("position error", "n/a" if m["mean_error_cm"] is None else
          f"mean {m['mean_error_cm']:.2f} cm, median {m['median_error_cm']:.2f} cm"),
     ]
@@ -88,8 +85,8 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
 
     failures, finished = print_sweep_table(
         job_returns, f"objm rearrange sweep: {_count(job_returns)} job(s)", ["outcome"],
-        lambda results: [f"matching {_pct(results['metrics']['accuracy'])}, "
-                         f"in place {_pct(results['metrics']['object_success'])}"])
+        lambda results: [f"matching {percent(results['metrics']['accuracy'])}, "
+                         f"in place {percent(results['metrics']['object_success'])}"])
     if finished:
         header, rows = table3(finished)
         t3 = Table(title="Table III (simulated): matching accuracy beside the paper's, and rearrangement success",
