@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from objm.errors import ConfigError
 from objm.hydra_bridge import plugin_config, plugin_name
-from objm.io import append_line
+from objm.io import append_line, read_appended_records
 from objm.pipeline import build_plugin
 from objm.provenance import provenance
 from objm.rundir import RESULTS_SCHEMA_VERSION, RunDir
@@ -48,22 +48,10 @@ def _int(cfg: DictConfig, key: str, minimum: int) -> int:
 
 
 def read_episodes(path: Path) -> dict[int, dict[str, Any]]:
-    """Finished episodes in ``episodes.jsonl``, by index (a truncated last line is dropped)."""
-    out: dict[int, dict[str, Any]] = {}
-    if not path.exists():
-        return out
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for line in lines:
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(rec, dict) and isinstance(rec.get("episode"), int) and "objects" in rec:
-            out[rec["episode"]] = rec
-    if len(out) != len(lines):  # rewrite without the broken line, so appends start clean
-        path.write_text("".join(json.dumps(r, separators=(",", ":")) + "\n" for r in out.values()),
-                        encoding="utf-8")
-    return out
+    """Finished episodes in ``episodes.jsonl``, by index (a truncated last line is dropped,
+    and the file rewritten without it so appends start clean)."""
+    return read_appended_records(path, key=lambda r: r["episode"],
+                                 valid=lambda r: isinstance(r.get("episode"), int) and "objects" in r)
 
 
 def _task(cfg: DictConfig) -> RearrangeTask:

@@ -17,7 +17,6 @@ from ``crops=DIR`` laid out as ``DIR/<label>/<name>.png`` (see :mod:`objm.crop_s
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import socket
@@ -148,23 +147,12 @@ def summarise(records: Iterable[dict[str, Any]], classes: Sequence[str]) -> dict
 
 def _read_predictions(path: Path, classes: Sequence[str]) -> dict[str, dict[str, Any]]:
     """Finished predictions by crop key; a torn last line (a killed run) is dropped and the file rewritten."""
-    from objm.io import atomic_write_text
+    from objm.io import read_appended_records
 
-    if not path.exists():
-        return {}
     known = set(classes)
-    good: dict[str, dict[str, Any]] = {}
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for line in lines:
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(r, dict) and r.get("label") in known and isinstance(r.get("rank"), int) and r.get("predictions"):
-            good[str(r["key"])] = r
-    if len(good) != len(lines):
-        atomic_write_text(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in good.values()))
-    return good
+    return read_appended_records(
+        path, key=lambda r: str(r["key"]),
+        valid=lambda r: r.get("label") in known and isinstance(r.get("rank"), int) and bool(r.get("predictions")))
 
 
 def _batches(items: Iterator[Any], size: int) -> Iterator[list[Any]]:

@@ -11,9 +11,9 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any, Iterator
+from typing import IO, Any, Callable, Hashable, Iterator
 
-__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "append_line"]
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "append_line", "read_appended_records"]
 
 
 @contextmanager
@@ -77,6 +77,39 @@ def append_line(path: str | os.PathLike, line: str) -> None:
         fh.write(line.rstrip("\n") + "\n")
         fh.flush()
         os.fsync(fh.fileno())
+
+
+def read_appended_records(path: str | os.PathLike, key: Callable[[dict[str, Any]], Hashable],
+                          valid: Callable[[dict[str, Any]], bool]) -> dict[Hashable, dict[str, Any]]:
+    """The records of a JSON-lines file written with :func:`append_line`, by ``key``.
+
+    A line that is not JSON (a run killed mid-write), not a valid record, or repeated
+    under an earlier key is dropped, and then the file is rewritten atomically without
+    it, so that later appends start on a clean line.
+
+    Args:
+        path: the file (absent = no records).
+        key: a record's key (``problems.jsonl``: its problem id).
+        valid: whether a decoded dict is a complete record.
+
+    Returns:
+        key → record (the last one under a repeated key).
+    """
+    path = Path(path)
+    if not path.exists():
+        return {}
+    good: dict[Hashable, dict[str, Any]] = {}
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for line in lines:
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict) and valid(record):
+            good[key(record)] = record
+    if len(good) != len(lines):
+        atomic_write_text(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in good.values()))
+    return good
 
 
 def _json_default(obj: Any) -> Any:

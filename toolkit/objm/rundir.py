@@ -18,7 +18,7 @@ from typing import Any, Iterable
 import yaml
 
 from objm.errors import ConfigError, DataError, OutputError
-from objm.io import atomic_write_json, atomic_write_text
+from objm.io import atomic_write_json, atomic_write_text, read_appended_records
 
 __all__ = ["RunDir", "ProblemLog", "RESULTS_SCHEMA_VERSION", "PRESENTATION_KNOBS", "read_results"]
 
@@ -171,25 +171,8 @@ class RunDir:
         A truncated or corrupt line (a run killed mid-write) is dropped, and the file is
         rewritten without it so later appends start on a clean line.
         """
-        path = self.problems_path
-        if not path.exists():
-            return {}
-        good: dict[str, dict[str, Any]] = {}
-        lines = path.read_text(encoding="utf-8").splitlines()
-        bad = 0
-        for line in lines:
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                bad += 1
-                continue
-            if not isinstance(record, dict) or any(f not in record for f in PROBLEM_FIELDS):
-                bad += 1
-                continue
-            good[str(record["id"])] = record
-        if bad or len(good) != len(lines):
-            atomic_write_text(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in good.values()))
-        return good
+        return read_appended_records(self.problems_path, key=lambda r: str(r["id"]),
+                                     valid=lambda r: all(f in r for f in PROBLEM_FIELDS))
 
     def problem_log(self) -> ProblemLog:
         """An appender for new problem records."""
