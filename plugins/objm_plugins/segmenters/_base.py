@@ -11,7 +11,7 @@ from objm.cropping import crop_from_mask
 from objm.errors import ConfigError
 from objm.types import Crop
 
-__all__ = ["MaskSegmenter"]
+__all__ = ["MaskSegmenter", "centroid_order"]
 
 
 class MaskSegmenter:
@@ -61,3 +61,9 @@ class MaskSegmenter:
         tag = hashlib.sha256(np.ascontiguousarray(rgb).tobytes()).hexdigest()[:16]
         return [crop_from_mask(rgb, m, key=f"{self.name}:{tag}/{k}", padding=self.padding,
                                background=self.background, min_area=1) for k, m in enumerate(masks)]
+
+
+def centroid_order(mask: np.ndarray) -> tuple[float, float]:
+    """Sort key of a mask: its centroid's row, then column (top to bottom, left to right)."""
+    v, u = np.nonzero(mask)
+    return float(v.mean()), float(u.mean())

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from objm.errors import ConfigError, DataError
-from objm_plugins.segmenters._base import MaskSegmenter
+from objm_plugins.segmenters._base import MaskSegmenter, centroid_order
 
 __all__ = ["DepthTabletopSegmenter", "fit_plane"]
 
@@ -154,7 +154,7 @@ class DepthTabletopSegmenter(MaskSegmenter):
                 m = self._refine(rgb, m, height, roi)
             if m.sum() >= self.min_area:
                 out.append(m)
-        return sorted(out, key=_centroid_order)
+        return sorted(out, key=centroid_order)
 
     def table_height(self, depth: np.ndarray, camera: Any) -> tuple[np.ndarray, np.ndarray]:
         """Height of every pixel above the fitted table plane, and the table's image region.
@@ -333,7 +333,3 @@ def _touches_border(mask: np.ndarray, roi: np.ndarray) -> bool:
     frame[:2, :], frame[-2:, :], frame[:, :2], frame[:, -2:] = True, True, True, True
     return bool((mask & (edge | frame)).any())
 
-
-def _centroid_order(mask: np.ndarray) -> tuple[float, float]:
-    v, u = np.nonzero(mask)
-    return float(v.mean()), float(u.mean())

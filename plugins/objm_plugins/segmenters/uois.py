@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 
 from objm.errors import ConfigError, DataError
-from objm_plugins.segmenters._base import MaskSegmenter
+from objm_plugins.segmenters._base import MaskSegmenter, centroid_order
 from objm_plugins.segmenters.uois_cluster import GaussianMeanShift
 from objm_plugins.segmenters.uois_networks import CheckpointsMissingError
 
@@ -223,7 +223,7 @@ class UOISSegmenter(MaskSegmenter):
         """
         refined = self.run(rgb, depth, camera).refined
         out = [refined == k for k in range(1, int(refined.max()) + 1)]
-        return sorted((m for m in out if m.any()), key=_centroid_order)
+        return sorted((m for m in out if m.any()), key=centroid_order)
 
     def run(self, rgb: np.ndarray, depth: np.ndarray | None, camera: Any) -> UOISResult:
         """Every stage of the pipeline on one image (see :class:`UOISResult`)."""
@@ -237,7 +237,6 @@ class UOISSegmenter(MaskSegmenter):
         if np.shape(depth) != rgb.shape[:2]:
             raise DataError(f"segmenter uois: depth has shape {np.shape(depth)}, the image {rgb.shape[:2]}")
         xyz_np = camera_xyz(depth, camera)
-        h, w = rgb.shape[:2]
         with torch.no_grad():
             xyz = torch.from_numpy(xyz_np).to(self.device)
             image = torch.from_numpy(((rgb.astype(np.float32) / 255.0 - _MEAN) / _STD).transpose(2, 0, 1).copy())
@@ -251,8 +250,7 @@ class UOISSegmenter(MaskSegmenter):
         if self.final_close_morphology:
             refined = _open_close(refined, self.open_close_ksize)
         refined = _drop_small(refined, self.min_area)
-        return UOISResult(foreground=foreground.cpu().numpy().astype(np.int64)[:h, :w], initial=initial,
-                          refined=refined)
+        return UOISResult(foreground=foreground.cpu().numpy().astype(np.int64), initial=initial, refined=refined)
 
     # ---------------------------------------------------------------- stages
     def _dsn(self, xyz: Any) -> tuple[Any, Any]:
@@ -367,8 +365,3 @@ def _drop_small(labels: np.ndarray, min_area: int) -> np.ndarray:
             k += 1
             out[mask] = k
     return out
-
-
-def _centroid_order(mask: np.ndarray) -> tuple[float, float]:
-    v, u = np.nonzero(mask)
-    return float(v.mean()), float(u.mean())
