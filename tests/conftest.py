@@ -25,6 +25,24 @@ def _objm_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
+def isolated_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Own objm, Hugging Face and torch-hub caches for one test (under its tmp_path), offline."""
+    monkeypatch.setenv("OBJM_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "hf"))
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    monkeypatch.setenv("OBJM_OFFLINE", "1")
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def tiny_clip(tmp_path_factory: pytest.TempPathFactory):
+    """A tiny open_clip architecture registered for the module's tests (random weights)."""
+    from tiny_models import register_tiny_clip
+
+    return register_tiny_clip(tmp_path_factory.mktemp("open_clip_cfg"))
+
+
+@pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str]):
     """Run ``objm ARGS…`` in-process; returns (exit code, stdout, stderr)."""
     from objm.cli import main

@@ -9,15 +9,11 @@ import pytest
 
 from conftest import read_jsonl
 from objm.classify import random_guess, rank_predictions, summarise
-from tiny_models import TINY_CLIP, register_tiny_clip
+from tiny_models import TINY_CLIP
 
 TINY = [f"matcher.model={TINY_CLIP}", "matcher.pretrained=null", "matcher.allow_random_weights=true", "device=cpu"]
 TOY_CLASSES = ["blue", "cyan", "green", "grey", "magenta", "orange", "red", "yellow"]
 
-
-@pytest.fixture(scope="module")
-def tiny_clip(tmp_path_factory):
-    return register_tiny_clip(tmp_path_factory.mktemp("open_clip_cfg"))
 
 
 def test_ranks_break_ties_like_argmax_and_random_guess_is_one_over_k():

@@ -16,7 +16,7 @@ from objm.prompt_tuning import Candidate, Embedded, tune_prompts
 from objm.types import Crop
 from objm_plugins.prompts.file import FilePrompts, read_prompt_file
 from objm_plugins.prompts.template import TemplatePrompts
-from tiny_models import TINY_CLIP, register_tiny_clip
+from tiny_models import TINY_CLIP
 
 DIM = 8
 E = np.eye(DIM)
@@ -188,10 +188,6 @@ def test_untuned_classes_keep_their_current_prompts():
 
 # --- the command ----------------------------------------------------------------------------------
 
-
-@pytest.fixture(scope="module")
-def tiny_clip(tmp_path_factory):
-    return register_tiny_clip(tmp_path_factory.mktemp("open_clip_cfg"))
 
 
 TINY = [f"matcher.model={TINY_CLIP}", "matcher.pretrained=null", "matcher.allow_random_weights=true", "device=cpu"]

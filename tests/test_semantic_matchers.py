@@ -12,22 +12,14 @@ from conftest import REPO, read_jsonl
 from objm.errors import ConfigError, DataError
 from objm.registry import default_registry
 from objm.types import MatchingProblem
-from tiny_models import TINY_CLIP, TINY_TIMM, make_crop, register_tiny_clip
+from tiny_models import TINY_CLIP, TINY_TIMM, make_crop
 
 LABELS = ["red", "green", "blue", "yellow", "cyan", "magenta"]
 
 
-@pytest.fixture(autouse=True)
-def isolated(tmp_path, monkeypatch):
-    monkeypatch.setenv("OBJM_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "hf"))
-    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
-    monkeypatch.setenv("OBJM_OFFLINE", "1")
+# Every test here gets its own weight caches (conftest's isolated_caches), offline.
+pytestmark = pytest.mark.usefixtures("isolated_caches")
 
-
-@pytest.fixture(scope="module")
-def tiny_clip(tmp_path_factory):
-    return register_tiny_clip(tmp_path_factory.mktemp("open_clip_cfg"))
 
 
 def _semfeat(name: str = "clip_semfeat", **kw):

@@ -18,15 +18,11 @@ OFFLINE_ENVS = ("OBJM_OFFLINE", "HF_HUB_OFFLINE")
 
 
 @pytest.fixture(autouse=True)
-def isolated(tmp_path, monkeypatch):
+def isolated(isolated_caches, monkeypatch):
     """Own caches (objm, Hugging Face, torch hub) and no download unless a test allows it."""
-    for var in (*OFFLINE_ENVS, "OBJM_WEIGHTS_MIRROR", "HF_ENDPOINT", "HF_HOME"):
+    for var in ("HF_HUB_OFFLINE", "OBJM_WEIGHTS_MIRROR", "HF_ENDPOINT", "HF_HOME"):
         monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("OBJM_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "hf"))
-    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
-    monkeypatch.setenv("OBJM_OFFLINE", "1")
-    return tmp_path
+    return isolated_caches
 
 
 def _checkpoint(path: Path, seed: int = 0) -> Path:
