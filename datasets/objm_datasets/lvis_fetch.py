@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from objm.download import download_file, extract_zip
+from objm.download import download_file, extract_zip, validate_fetch_options
 from objm.errors import ConfigError, DataError
 
 __all__ = ["fetch_lvis", "ANNOTATIONS_URL", "IMAGES_URL"]
@@ -58,7 +58,8 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
                annotations_url: str = ANNOTATIONS_URL, images_url: str = IMAGES_URL,
                annotations_sha256: str | None = None, keep_zip: bool = False, workers: int = 8,
                progress: bool = True, timeout: float = 60.0, retries: int = 3,
-               index_dir: str | os.PathLike | None = None) -> dict[str, Any]:
+               index_dir: str | os.PathLike | None = None,
+               max_extract_bytes: int | str | None = None) -> dict[str, Any]:
     """Download LVIS v1 annotations and the COCO images the selected classes need.
 
     Args:
@@ -68,19 +69,22 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
         min_area: the area rule (only images with a kept instance are downloaded).
         annotations_url: URL of the annotation zip; ``{split}`` is replaced by the split.
         images_url: base URL of the COCO images (``<images_url>/<folder>/<file>``).
-        annotations_sha256: expected sha256 of the zip, where known.
+        annotations_sha256: expected sha256 of the zip (64 hex digits, as text), where known.
         keep_zip: keep the zip after extracting it.
         workers: parallel image downloads.
         progress: draw progress bars on stderr.
         timeout: seconds to wait for a server before retrying.
         retries: retries per file after a transient failure.
         index_dir: where the dataset keeps its index (as ``dataset.index_dir``).
+        max_extract_bytes: cap on the zip's uncompressed size (e.g. ``"8GiB"``); None:
+            ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.archive.max_extract_bytes`).
 
     Returns:
         A summary: ``root``, ``annotations``, ``index``, ``images`` (needed), ``downloaded``,
         ``present`` (already there).
 
     Raises:
+        ConfigError: a malformed option (checked before anything is downloaded).
         DataError: if the annotations cannot be fetched, or some images could not be
             (the message says how many and names the first; rerun to resume).
     """
@@ -92,6 +96,8 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
         raise ConfigError(f"split={split!r} is not valid for dataset 'lvis'; use one of: {', '.join(SPLITS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers={workers!r} must be an integer >= 1")
+    checked = validate_fetch_options({"annotations_sha256": annotations_sha256,
+                                      "max_extract_bytes": max_extract_bytes})
     root = Path(root).expanduser()
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -102,8 +108,9 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
     if not json_path.is_file():
         url = annotations_url.replace("{split}", split)
         archive = root / f"lvis_v1_{split}.json.zip"
-        download_file(url, archive, sha256=annotations_sha256, progress=progress, timeout=timeout, retries=retries)
-        extracted = extract_zip(archive, root)
+        download_file(url, archive, sha256=checked["annotations_sha256"], progress=progress, timeout=timeout,
+                      retries=retries)
+        extracted = extract_zip(archive, root, max_bytes=checked["max_extract_bytes"])
         if not json_path.is_file():
             got = ", ".join(p.name for p in extracted[:5]) or "nothing"
             raise DataError(f"{archive} from {url} holds no {json_path.name} (it holds {got})")

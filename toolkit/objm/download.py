@@ -6,8 +6,11 @@ Shared by every part of objm that fetches data or weights (LVIS, APC, model weig
   transfer with an HTTP ``Range`` request, checks the result (sha256, md5 or size)
   and only then renames it to ``dest`` — so ``dest`` existing means "complete and
   verified", and a crash never leaves a file that looks finished.
-- :func:`extract_zip` unpacks an archive and refuses members that would land outside
-  the destination folder (``../`` or absolute names, links).
+- :func:`check_expectations` / :func:`validate_fetch_options` validate checksums
+  (sha256: 64 hex digits, md5: 32) and sizes (non-negative integers) before any byte is
+  requested — a checksum is text, never a number, so ``000…0`` is checked, not skipped.
+- :func:`extract_zip` (from :mod:`objm.archive`) unpacks an archive only inside its
+  destination, all or nothing, under a size cap.
 
 Errors a user can cause (HTTP 404, checksum mismatch, a corrupt zip) are one-line
 :class:`~objm.errors.DataError` s naming the URL and the file.
@@ -17,21 +20,21 @@ from __future__ import annotations
 
 import hashlib
 import http.client
+import json
 import os
 import re
-import shutil
 import socket
-import stat
 import time
 import urllib.error
 import urllib.request
-import zipfile
 from pathlib import Path
 from typing import Any
 
-from objm.errors import DataError
+from objm.archive import extract_zip, parse_byte_size
+from objm.errors import ConfigError, DataError
 
-__all__ = ["download_file", "extract_zip", "file_digest", "verify_file"]
+__all__ = ["download_file", "extract_zip", "file_digest", "verify_file", "check_expectations",
+           "validate_fetch_options"]
 
 _CHUNK = 1 << 20  # 1 MiB: few syscalls per file, and a progress step a user can see
 _CONTENT_RANGE = re.compile(r"bytes\s+(\d+)-(\d+)/(\d+|\*)")
@@ -39,8 +42,82 @@ _CONTENT_RANGE = re.compile(r"bytes\s+(\d+)-(\d+)/(\d+|\*)")
 _TRANSIENT = (urllib.error.URLError, http.client.HTTPException, ConnectionError, socket.timeout, TimeoutError)
 
 
+_HEX_LENGTH = {"sha256": 64, "md5": 32}
+
+
 class _Retry(Exception):
     """Internal: this attempt failed in a way another attempt may not."""
+
+
+def _check_digest(name: str, value: Any, algorithm: str) -> str | None:
+    if value is None:
+        return None
+    n = _HEX_LENGTH[algorithm]
+    text = value.strip().lower() if isinstance(value, str) else None
+    if text is None or not re.fullmatch(f"[0-9a-f]{{{n}}}", text):
+        raise ConfigError(f"{name}={value!r} is not a {algorithm} checksum: expected {n} hexadecimal digits "
+                          "(given as text)", hint=f"e.g. the output of `{algorithm}sum FILE`")
+    return text
+
+
+def _check_size(name: str, value: Any) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, str) and re.fullmatch(r"\s*\d+\s*", value):
+        return int(value)
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+        return value
+    raise ConfigError(f"{name}={value!r} is not a size: expected a non-negative integer number of bytes",
+                      hint=f"e.g. {name}=1048576, or leave it out")
+
+
+def check_expectations(sha256: Any = None, md5: Any = None, expected_size: Any = None
+                       ) -> tuple[str | None, str | None, int | None]:
+    """Validate what a download is checked against, before anything is fetched.
+
+    Args:
+        sha256: None or 64 hex digits (text; case and surrounding spaces ignored).
+        md5: None or 32 hex digits (text).
+        expected_size: None or a non-negative integer (or its decimal digits as text).
+
+    Returns:
+        ``(sha256, md5, expected_size)`` normalised: lowercase hex, an int.
+
+    Raises:
+        ConfigError: one line naming the option and the form it must have.
+    """
+    return (_check_digest("sha256", sha256, "sha256"), _check_digest("md5", md5, "md5"),
+            _check_size("expected_size", expected_size))
+
+
+def validate_fetch_options(options: dict[str, Any]) -> dict[str, Any]:
+    """Validate and normalise the checksum, size and cap options of a dataset fetch.
+
+    The one place ``objm data fetch`` options are checked: keys ending in ``sha256`` or
+    ``md5`` must be hex digests of the right length, keys ending in ``expected_size``
+    non-negative integers, ``max_extract_bytes`` a byte count (``200GiB``). Other keys
+    pass through unchanged.
+
+    Args:
+        options: ``{key: value}`` (values as text or numbers).
+
+    Returns:
+        A copy with those values normalised.
+
+    Raises:
+        ConfigError: one line naming the option and the expected form.
+    """
+    checked = dict(options)
+    for key, value in options.items():
+        if key.endswith("sha256"):
+            checked[key] = _check_digest(key, value, "sha256")
+        elif key.endswith("md5"):
+            checked[key] = _check_digest(key, value, "md5")
+        elif key.endswith("expected_size"):
+            checked[key] = _check_size(key, value)
+        elif key == "max_extract_bytes" and value is not None:
+            checked[key] = parse_byte_size(value, key)
+    return checked
 
 
 def file_digest(path: str | Path, algorithm: str = "sha256") -> str:
@@ -63,13 +140,13 @@ def file_digest(path: str | Path, algorithm: str = "sha256") -> str:
 def _mismatch(path: Path, sha256: str | None, md5: str | None, expected_size: int | None) -> str | None:
     """What is wrong with ``path`` against the expected size/checksums (None: it verifies)."""
     size = path.stat().st_size
-    if expected_size is not None and size != int(expected_size):
-        return f"size {size} bytes, expected {int(expected_size)}"
+    if expected_size is not None and size != expected_size:
+        return f"size {size} bytes, expected {expected_size}"
     for name, want in (("sha256", sha256), ("md5", md5)):
-        if want:
+        if want is not None:
             got = file_digest(path, name)
-            if got != want.strip().lower():
-                return f"{name} {got}, expected {want.strip().lower()}"
+            if got != want:
+                return f"{name} {got}, expected {want}"
     return None
 
 
@@ -87,7 +164,22 @@ def verify_file(path: str | Path, *, sha256: str | None = None, md5: str | None 
         True when the file exists and every given check passes (no check: exists).
     """
     path = Path(path)
+    sha256, md5, expected_size = check_expectations(sha256, md5, expected_size)
     return path.is_file() and _mismatch(path, sha256, md5, expected_size) is None
+
+
+def _part_origin(part: Path) -> dict[str, Any] | None:
+    """What ``<dest>.part.json`` says the partial file was fetched for (None: absent or unreadable)."""
+    try:
+        data = json.loads(part.with_name(part.name + ".json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _discard_part(part: Path) -> None:
+    part.unlink(missing_ok=True)
+    part.with_name(part.name + ".json").unlink(missing_ok=True)
 
 
 def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5: str | None = None,
@@ -95,18 +187,23 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
                   timeout: float = 60.0, retries: int = 3) -> Path:
     """Download ``url`` to ``dest``: resumable, verified, atomic.
 
-    A ``dest`` that already exists and verifies is not downloaded again. Bytes arrive in
-    ``<dest>.part``; an interrupted download (this call's failed attempt, or an earlier
-    process killed mid-file) continues from there with an HTTP ``Range`` request when
-    ``resume`` is true (a server that ignores ranges makes it start over). The finished
-    file is checked — every checksum given, else ``expected_size``, else the length the
-    server announced — before ``<dest>.part`` is renamed to ``dest``.
+    ``sha256``, ``md5`` and ``expected_size`` are validated first (see
+    :func:`check_expectations`): a malformed one is a :class:`~objm.errors.ConfigError`
+    before any request. A ``dest`` that already exists and verifies is not downloaded
+    again. Bytes arrive in ``<dest>.part``, with ``<dest>.part.json`` recording the URL,
+    the expected checksums/size and the server's ``ETag``/``Last-Modified``; an interrupted
+    download continues from there with an HTTP ``Range`` request (``If-Range`` guarded)
+    when ``resume`` is true — but only a partial file recorded for the same URL, or, for
+    a partial file with no record, only when a checksum will verify the result; any
+    other is discarded. The finished file is checked — every checksum
+    given, else ``expected_size``, else the length the server announced — before
+    ``<dest>.part`` is renamed to ``dest``.
 
     Args:
         url: ``http(s)://`` (or ``file://``) URL.
         dest: destination file; its folder is created.
-        sha256: expected sha256 hex digest.
-        md5: expected md5 hex digest.
+        sha256: expected sha256 hex digest (64 hex digits, as text).
+        md5: expected md5 hex digest (32 hex digits, as text).
         expected_size: expected size in bytes.
         progress: draw a progress bar (bytes) on stderr.
         resume: continue a leftover ``<dest>.part`` instead of starting over.
@@ -118,9 +215,11 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
         ``dest`` as a :class:`~pathlib.Path`.
 
     Raises:
+        ConfigError: a checksum or size of the wrong form (nothing is fetched).
         DataError: on an HTTP error, a checksum/size mismatch, or when every attempt failed;
             the message names the URL and the file.
     """
+    sha256, md5, expected_size = check_expectations(sha256, md5, expected_size)
     dest = Path(dest)
     if dest.is_file():
         problem = _mismatch(dest, sha256, md5, expected_size)
@@ -130,8 +229,12 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
         dest.unlink()
     dest.parent.mkdir(parents=True, exist_ok=True)
     part = dest.with_name(dest.name + ".part")
-    if not resume and part.exists():
-        part.unlink()
+    origin = {"url": url, "sha256": sha256, "md5": md5, "expected_size": expected_size}
+    if part.exists():
+        recorded = _part_origin(part)
+        same = recorded is not None and recorded.get("url") == url
+        if not resume or not (same or (recorded is None and (sha256 or md5))):
+            _discard_part(part)  # fetched for something else, or unverifiable: start over
 
     bar = None
     if progress:
@@ -146,7 +249,7 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
             if attempt:
                 time.sleep(min(0.25 * 2 ** (attempt - 1), 5.0))  # back off, briefly
             try:
-                announced = _fetch_into(url, part, dest, timeout=timeout, resume=resume or attempt > 0,
+                announced = _fetch_into(url, part, dest, timeout=timeout, resume=True, origin=origin,
                                         expected_size=expected_size, bar=bar, task=task)
             except _Retry as exc:
                 last_error = exc.__cause__ or exc
@@ -158,12 +261,13 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
             problem = _mismatch(part, sha256, md5, expected_size)
             if problem is not None:
                 # Wrong bytes, not missing ones: resuming would keep them, so start over next time.
-                part.unlink()
+                _discard_part(part)
                 raise DataError(f"integrity check failed for {dest} downloaded from {url}: {problem}",
                                 hint="the partial file was removed; rerun to download it again")
             with open(part, "rb+") as fh:
                 os.fsync(fh.fileno())
             os.replace(part, dest)
+            part.with_name(part.name + ".json").unlink(missing_ok=True)
             return dest
     finally:
         if bar is not None:
@@ -174,19 +278,22 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
 
 
 def _fetch_into(url: str, part: Path, dest: Path, *, timeout: float, resume: bool, expected_size: int | None,
-                bar: Any, task: Any) -> int | None:
+                bar: Any, task: Any, origin: dict[str, Any] | None = None) -> int | None:
     """One attempt: append the rest of ``url`` to ``part``; return the full length announced (or None)."""
     offset = part.stat().st_size if (resume and part.exists()) else 0
-    if expected_size is not None and offset > int(expected_size):
-        part.unlink()  # longer than the file can be: not a prefix of it
+    if expected_size is not None and offset > expected_size:
+        _discard_part(part)  # longer than the file can be: not a prefix of it
         offset = 0
-    if expected_size is not None and offset == int(expected_size) and offset > 0:
+    if expected_size is not None and offset == expected_size and offset > 0:
         return offset  # complete already (e.g. killed between the last byte and the rename)
     from objm import __version__
 
     headers = {"User-Agent": f"objm/{__version__}", "Accept-Encoding": "identity"}
     if offset:
         headers["Range"] = f"bytes={offset}-"
+        validator = (_part_origin(part) or {}).get("validator")
+        if isinstance(validator, str) and validator:
+            headers["If-Range"] = validator  # the server sends the whole file if it changed since
     request = urllib.request.Request(url, headers=headers)
     try:
         response = urllib.request.urlopen(request, timeout=timeout)
@@ -221,6 +328,13 @@ def _fetch_into(url: str, part: Path, dest: Path, *, timeout: float, resume: boo
         else:
             offset, mode = 0, "wb"  # the server sent the whole file: start over
             total = length
+            # Record what these bytes are before the first one lands, so a later resume can tell.
+            etag = response.headers.get("ETag") or ""
+            validator = etag if etag and not etag.startswith("W/") else response.headers.get("Last-Modified")
+            from objm.io import atomic_write_json
+
+            atomic_write_json(part.with_name(part.name + ".json"), {**(origin or {"url": url}),
+                                                                    "validator": validator})
         if bar is not None:
             bar.update(task, total=total if total is not None else expected_size, completed=offset)
         try:
@@ -238,56 +352,3 @@ def _fetch_into(url: str, part: Path, dest: Path, *, timeout: float, resume: boo
     if total is not None and size < total:
         raise _Retry() from OSError(f"connection closed after {size} of {total} bytes")
     return total
-
-
-def extract_zip(path: str | Path, dest_dir: str | Path) -> list[Path]:
-    """Extract a zip archive, refusing members that would escape ``dest_dir``.
-
-    Each member is written to a temporary name and renamed, so an interrupted
-    extraction never leaves a truncated file under its real name; rerunning it
-    rewrites everything.
-
-    Args:
-        path: the ``.zip`` file.
-        dest_dir: folder to extract into (created).
-
-    Returns:
-        The extracted files' paths, in archive order.
-
-    Raises:
-        DataError: if the file is not a valid zip, or a member's name is absolute, holds
-            ``..``, or is a symbolic link.
-    """
-    path, dest_dir = Path(path), Path(dest_dir)
-    dest_dir.mkdir(parents=True, exist_ok=True)
-    root = dest_dir.resolve()
-    try:
-        archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise DataError(f"cannot open zip archive {path}: {exc}", hint="delete it and download it again") from None
-    written: list[Path] = []
-    with archive:
-        for info in archive.infolist():
-            name = info.filename
-            target = (root / name).resolve()
-            if name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) or ".." in Path(name).parts \
-                    or (target != root and root not in target.parents):
-                raise DataError(f"refusing unsafe member {name!r} of zip archive {path}: it would be written "
-                                f"outside {dest_dir}")
-            if stat.S_ISLNK(info.external_attr >> 16):
-                raise DataError(f"refusing symbolic link {name!r} in zip archive {path}")
-            if info.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
-                continue
-            target.parent.mkdir(parents=True, exist_ok=True)
-            tmp = target.with_name(f".{target.name}.extract")
-            try:
-                with archive.open(info) as src, open(tmp, "wb") as out:
-                    shutil.copyfileobj(src, out, _CHUNK)
-                os.replace(tmp, target)
-            except (zipfile.BadZipFile, OSError, EOFError) as exc:
-                tmp.unlink(missing_ok=True)
-                raise DataError(f"cannot extract {name!r} from zip archive {path}: {exc}",
-                                hint="delete it and download it again") from None
-            written.append(target)
-    return written

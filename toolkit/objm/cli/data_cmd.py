@@ -9,11 +9,29 @@ import typer
 app = typer.Typer(help="Download and prepare datasets.", no_args_is_help=True)
 
 
-def parse_options(pairs: list[str]) -> dict[str, Any]:
+#: Option names whose values are text, never YAML numbers (``sha256=000…0`` is a checksum, not 0).
+_TEXT_SUFFIXES = ("sha256", "md5", "expected_size")
+_TEXT_KEYS = ("max_extract_bytes",)
+
+
+def _is_text_option(key: str, annotation: Any = None) -> bool:
+    """Whether ``key``'s value is taken as typed: a checksum, a size, or a parameter annotated ``str``."""
+    if key.endswith(_TEXT_SUFFIXES) or key in _TEXT_KEYS:
+        return True
+    text = annotation if isinstance(annotation, str) else ("str" if annotation is str else "")
+    return text.replace(" ", "") in ("str", "str|None", "Optional[str]")
+
+
+def parse_options(pairs: list[str], text_keys: Any = ()) -> dict[str, Any]:
     """``KEY=VALUE`` words as keyword arguments; values are read as YAML (``min_area=900``, ``classes=[mug,cup]``).
+
+    Checksums (keys ending in ``sha256``/``md5``), sizes (``…expected_size``,
+    ``max_extract_bytes``) and the keys in ``text_keys`` keep their text as typed, so
+    ``sha256=0000…`` stays a 64-digit checksum instead of becoming the number 0.
 
     Args:
         pairs: the words.
+        text_keys: further keys whose values are text.
 
     Returns:
         ``{key: value}``.
@@ -31,6 +49,9 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
         key = key.strip().removeprefix("dataset.")
         if not sep or not key.isidentifier():
             raise ConfigError(f"expected KEY=VALUE, got {pair!r}", hint="e.g. objm data fetch lvis --root DIR workers=4")
+        if key in text_keys or _is_text_option(key):
+            options[key] = raw.strip()
+            continue
         try:
             value = yaml.safe_load(raw) if raw.strip() else ""
         except yaml.YAMLError:
@@ -59,15 +80,19 @@ def fetch(
     if not callable(fetcher):
         raise DataError(f"dataset {name!r} has nothing to fetch (its plugin has no fetch method)",
                         hint="put its files in place by hand, as its documentation says")
-    kwargs = parse_options(list(options or []))
+    from objm.download import validate_fetch_options
+
+    params = inspect.signature(fetcher).parameters
+    text_keys = {k for k, p in params.items() if _is_text_option(k, p.annotation)}
+    kwargs = parse_options(list(options or []), text_keys)
     if split is not None:
         kwargs["split"] = split
-    params = inspect.signature(fetcher).parameters
     if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         unknown = sorted(set(kwargs) - set(params))
         if unknown:
             raise ConfigError(f"dataset {name!r} fetch has no option {unknown[0]!r}",
                               hint=f"options: {', '.join(p for p in params if p != 'root')}")
+    kwargs = validate_fetch_options(kwargs)  # checksums, sizes: before anything is downloaded
     summary = fetcher(root=root, **kwargs)
     if isinstance(summary, dict):
         for key, value in summary.items():
