@@ -130,8 +130,6 @@ def test_malformed_folders_are_one_line_errors(pairs_root, tmp_path):
         FolderDataset(root=pairs_root, match_by="class")
     pairs = pairs_root / "pairs.yaml"
     text = pairs.read_text()
-    pairs.write_text(text.replace("target: goal_01}", "target: goal_1}"))
-    assert "pair 1: no scene 'goal_1'" in _error(pairs_root) and "goal_01" in _error(pairs_root)
     pairs.write_text(text.replace("match_by: label", "match_by: class"))
     assert "pair 2: match_by 'class' must be one of" in _error(pairs_root)
     pairs.write_text(text)
@@ -148,7 +146,7 @@ def test_malformed_folders_are_one_line_errors(pairs_root, tmp_path):
     objects.write_text("mug: {label: mug}\n")
     assert "twins_goal_01/objects.yaml: object 'mug' needs a label and an instance" in _error(pairs_root)
     objects.write_text("mug: [unclosed\n")
-    assert "twins_goal_01/objects.yaml:2: not valid YAML" in _error(pairs_root)
+    assert "twins_goal_01/objects.yaml: line 2 is not valid YAML" in _error(pairs_root)
     (pairs_root / "scenes" / "current_01" / "masks").mkdir()
     assert "has both masks/ and instances.png" in _error(pairs_root)
 
@@ -160,6 +158,20 @@ def test_missing_or_unreadable_images_become_failures(pairs_root):
     assert all(isinstance(p, ProblemFailure) for p in out)
     assert [Path(p.path).relative_to(pairs_root).as_posix() for p in out] == [
         "scenes/goal_01/rgb.png", "scenes/twins_current_01/masks/mug.png"]
+
+
+def test_a_pair_naming_a_missing_scene_folder_is_a_failure_not_a_load_error(pairs_root):
+    pairs = pairs_root / "pairs.yaml"
+    pairs.write_text(pairs.read_text().replace("target: goal_01}", "target: goal_1}"))
+    ds = FolderDataset(root=pairs_root)
+    assert ds.classes == ["banana", "bowl", "mug"]  # the labels of the scenes that exist
+    failed, built = list(ds.problems(0))
+    assert isinstance(failed, ProblemFailure) and isinstance(built, MatchingProblem)
+    assert failed.id == "folder:0000/current_01->goal_1"
+    assert "pair 1: no scene folder 'goal_1'" in failed.reason and "did you mean goal_01" in failed.reason
+    assert Path(failed.path) == pairs_root / "scenes" / "goal_1"
+    (pairs_root / "scenes").rename(pairs_root / "elsewhere")  # no scenes/ at all: the layout is wrong
+    assert "there is no scenes/ folder in" in _error(pairs_root)
 
 
 def test_an_unknown_pixel_value_in_instances_png_names_the_file(pairs_root):

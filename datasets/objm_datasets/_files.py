@@ -2,6 +2,8 @@
 
 A dataset turns an :class:`ImageFileError` into a :class:`~objm.types.ProblemFailure`
 (the run records it in ``failures.jsonl`` and goes on), so the error carries the path.
+Images are read by :func:`objm.images.read_image`, which refuses one whose header declares
+more pixels than ``OBJM_MAX_IMAGE_PIXELS`` allows before decoding it.
 """
 
 from __future__ import annotations
@@ -12,37 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from objm.errors import DataError
+from objm.images import ImageFileError, read_image
 
 __all__ = ["ImageFileError", "read_rgb", "read_raw", "crop_tag", "did_you_mean"]
 
 
-class ImageFileError(DataError):
-    """An image file is missing or cannot be decoded.
-
-    Attributes:
-        path: the file at fault.
-    """
-
-    def __init__(self, message: str, path: str | os.PathLike) -> None:
-        super().__init__(message)
-        self.path = str(path)
-
-
 def _imread(path: Path, flags: int) -> np.ndarray:
-    import cv2  # imported here: datasets are listed by metadata without importing OpenCV
-
-    if not path.is_file():
-        raise ImageFileError(f"missing image {path}", path)
-    # cv2.imread cannot open non-ASCII paths on Windows; imdecode of the bytes can.
-    try:
-        data = np.fromfile(str(path), dtype=np.uint8)
-    except OSError as exc:
-        raise ImageFileError(f"cannot read image {path}: {exc.strerror or exc}", path) from exc
-    image = cv2.imdecode(data, flags) if data.size else None
-    if image is None:
-        raise ImageFileError(f"cannot decode image {path} (empty, truncated or not an image)", path)
-    return image
+    # The core reader checks the header's pixel count before decoding (OBJM_MAX_IMAGE_PIXELS).
+    return read_image(path, flags)
 
 
 def read_rgb(path: str | os.PathLike) -> np.ndarray:
@@ -55,7 +34,7 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
         The RGB array.
 
     Raises:
-        ImageFileError: if the file is missing or cannot be decoded.
+        ImageFileError: if the file is missing, cannot be decoded or is too large.
     """
     import cv2
 
@@ -74,7 +53,7 @@ def read_raw(path: str | os.PathLike) -> np.ndarray:
         H×W (or H×W×C) array of the stored values.
 
     Raises:
-        ImageFileError: if the file is missing or cannot be decoded.
+        ImageFileError: if the file is missing, cannot be decoded or is too large.
     """
     import cv2
 

@@ -39,29 +39,36 @@ class is)::
 
 One problem per pair, in file order (``n_problems`` caps the count); the crops are
 the objects with at least ``min_area`` mask pixels, shuffled by ``(seed, pair)`` so
-that list order carries no hint. Missing or unreadable images and masks become
+that list order carries no hint. Missing or unreadable images and masks, images larger
+than ``OBJM_MAX_IMAGE_PIXELS`` and scene folders that do not exist become
 :class:`~objm.types.ProblemFailure` s (the run records them and goes on); malformed
-files are one-line errors naming the file.
+files are one-line errors naming the file: a YAML file with a duplicate key, a scene
+whose ``objects.yaml`` gives two objects the same ``instance``, a greyscale ``rgb.png``
+(save it as 8-bit RGB).
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
-import yaml
 
 from objm.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError, DataError
+from objm.images import image_info
 from objm.types import MATCH_BY, Crop, MatchingProblem, ProblemFailure
+from objm.yaml_strict import load_yaml
 from objm_datasets._files import ImageFileError, crop_tag, did_you_mean, read_raw, read_rgb
 
 __all__ = ["FolderDataset", "FolderObject", "FolderPair"]
+
+log = logging.getLogger("objm.folder")
 
 _DEFAULT_PADDING = 0.1
 _FORMAT_HINT = ("lay it out as ROOT/scenes/<scene>/{rgb.png, objects.yaml, masks/<object>.png} and "
@@ -86,17 +93,6 @@ class FolderPair:
     match_by: str
 
 
-def _load_yaml(path: Path) -> Any:
-    try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise DataError(f"cannot read {path}: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}" if mark is not None else ""
-        raise DataError(f"{path}{where}: not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
-
-
 class FolderDataset:
     """Matching problems from a documented folder of scenes and pairs (see the module docstring).
 
@@ -110,11 +106,15 @@ class FolderDataset:
         min_area: objects with fewer mask pixels are left out of that image.
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
+        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
 
     Raises:
-        DataError: no or a missing root, a missing pairs file, an unknown scene, a malformed
-            ``objects.yaml``, masks and ``objects.yaml`` that disagree, or a label not
-            in ``classes`` — one line naming the file.
+        DataError: no or a missing root, a missing pairs file or ``scenes/`` folder, a YAML file
+            with a duplicate key, a malformed ``objects.yaml`` (or one giving two objects the
+            same instance), masks and ``objects.yaml`` that disagree, a greyscale ``rgb.png``,
+            or a label not in ``classes`` — one line naming the file. A pair naming a scene
+            folder that does not exist is no error: its problem is a
+            :class:`~objm.types.ProblemFailure`.
         ConfigError: an invalid option.
     """
 
@@ -128,6 +128,7 @@ class FolderDataset:
         min_area: int = 64,
         padding: float = _DEFAULT_PADDING,
         background: str | Sequence[int] = "keep",
+        square: bool = False,
     ) -> None:
         if root in (None, ""):
             # A data error, like a missing folder: the config is fine, the data is not given yet.
@@ -138,20 +139,25 @@ class FolderDataset:
         if n_problems is not None and (isinstance(n_problems, bool) or not isinstance(n_problems, int)
                                        or n_problems < 0):
             raise ConfigError(f"n_problems={n_problems!r} must be an integer >= 0 or null (all pairs)")
-        check_crop_options(padding=padding, background=background, min_area=min_area)
+        check_crop_options(padding=padding, background=background, min_area=min_area, square=square)
+        self.square = bool(square)
         self.root = Path(root).expanduser()
         if not self.root.is_dir():
             raise DataError(f"folder dataset root {self.root} does not exist", hint=_FORMAT_HINT)
         self.min_area, self.padding = min_area, float(padding)
         self.background = background if background == "keep" else [int(v) for v in background]
-        self._tag = crop_tag(self.padding, self.background, _DEFAULT_PADDING)
+        self._tag = crop_tag(self.padding, self.background, _DEFAULT_PADDING) + ("|square" if self.square else "")
 
         self.pairs_path = self._pairs_path(pairs)
         file_classes, self.pairs = self._read_pairs(self.pairs_path, match_by)
         self.objects: dict[str, list[FolderObject]] = {}
         self._masks: dict[str, str] = {}  # scene -> "masks" or "instances"
         for scene in dict.fromkeys(s for p in self.pairs for s in (p.source, p.target)):
+            if scene in self._missing:
+                log.warning("%s; its pairs are recorded as failures", self._missing[scene])
+                continue
             self.objects[scene], self._masks[scene] = self._read_scene(scene)
+            self._check_colour(scene)
         used = sorted({o.label for objs in self.objects.values() for o in objs})
         chosen = classes if classes is not None else file_classes
         if chosen is None:
@@ -185,18 +191,24 @@ class FolderDataset:
     def _read_pairs(self, path: Path, match_by: str | None) -> tuple[list[str] | None, list[FolderPair]]:
         classes = None
         if path.suffix == ".csv":
-            try:
-                with path.open(newline="", encoding="utf-8") as fh:
+            try:  # utf-8-sig: spreadsheet programs start a UTF-8 CSV with a byte-order mark
+                with path.open(newline="", encoding="utf-8-sig") as fh:
                     lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
             except OSError as exc:
                 raise DataError(f"cannot read {path}: {exc.strerror or exc}") from exc
+            except UnicodeDecodeError:
+                raise DataError(f"{path}: not UTF-8 text; save it as UTF-8 CSV") from None
             reader = csv.DictReader(lines, skipinitialspace=True)
-            if not {"source", "target"} <= {f.strip() for f in reader.fieldnames or []}:
+            header = [f.strip() for f in reader.fieldnames or []]
+            if not {"source", "target"} <= set(header):
                 raise DataError(f"{path}: the first row must be the header source,target[,match_by]")
+            repeated = sorted({f for f in header if header.count(f) > 1})
+            if repeated:
+                raise DataError(f"{path}: the header names column {repeated[0]!r} twice; keep one")
             entries: list[Any] = [{k.strip(): (v or "").strip() for k, v in r.items() if k} for r in reader]
             file_default = None
         else:
-            data = _load_yaml(path)
+            data = load_yaml(path)  # a duplicate key is an error, never "last one wins"
             if isinstance(data, list):
                 data = {"pairs": data}
             if not isinstance(data, dict) or not isinstance(data.get("pairs"), list):
@@ -207,7 +219,10 @@ class FolderDataset:
         default = match_by or file_default or "instance"
         scenes = sorted(p.name for p in (self.root / "scenes").iterdir() if p.is_dir()) \
             if (self.root / "scenes").is_dir() else []
+        if entries and not (self.root / "scenes").is_dir():
+            raise DataError(f"{path}: there is no scenes/ folder in {self.root}", hint=_FORMAT_HINT)
         pairs = []
+        self._missing: dict[str, str] = {}  # scene -> why its problems fail
         for n, e in enumerate(entries, 1):
             if not isinstance(e, dict) or not isinstance(e.get("source"), (str, int)) \
                     or not isinstance(e.get("target"), (str, int)):
@@ -216,9 +231,9 @@ class FolderDataset:
             if how not in MATCH_BY:
                 raise DataError(f"{path}: pair {n}: match_by {how!r} must be one of: {', '.join(MATCH_BY)}")
             for scene in (src, tgt):
-                if scene not in scenes:
-                    raise DataError(f"{path}: pair {n}: no scene {scene!r} in {self.root / 'scenes'}"
-                                    f"{did_you_mean(scene, scenes)}")
+                if scene not in scenes:  # like a missing image: a recorded failure, the run goes on
+                    self._missing.setdefault(scene, f"{path}: pair {n}: no scene folder {scene!r} in "
+                                                    f"{self.root / 'scenes'}{did_you_mean(scene, scenes)}")
             if src == tgt:
                 raise DataError(f"{path}: pair {n}: source and target are the same scene {src!r}")
             pairs.append(FolderPair(src, tgt, how))
@@ -231,7 +246,7 @@ class FolderDataset:
         path = folder / "objects.yaml"
         if not path.is_file():
             raise DataError(f"scene {scene!r} has no objects.yaml ({path})", hint=_FORMAT_HINT)
-        data = _load_yaml(path)
+        data = load_yaml(path)  # a duplicate object id is an error, never "last one wins"
         if not isinstance(data, dict) or not data:
             raise DataError(f"{path}: expected a mapping object_id -> {{label: …, instance: …}}")
         objects = []
@@ -241,6 +256,16 @@ class FolderDataset:
                 raise DataError(f"{path}: object {oid!r} needs a label and an instance, e.g. "
                                 f"{{label: mug, instance: mug_red}}; got {entry!r}")
             objects.append(FolderObject(str(oid), str(entry["label"]), str(entry["instance"])))
+        by_id: dict[str, FolderObject] = {}
+        by_instance: dict[str, FolderObject] = {}
+        for o in objects:
+            if o.id in by_id:  # e.g. 1 and '1': two YAML keys, one object id
+                raise DataError(f"{path}: object id {o.id!r} is given twice; keep one")
+            if o.instance in by_instance:
+                raise DataError(f"{path}: objects {by_instance[o.instance].id!r} and {o.id!r} are both instance "
+                                f"{o.instance!r}; one physical object appears once in an image (twins share "
+                                "a label, not an instance)")
+            by_id[o.id], by_instance[o.instance] = o, o
         has_masks, has_labels = (folder / "masks").is_dir(), (folder / "instances.png").is_file()
         if has_masks and has_labels:
             raise DataError(f"scene {scene!r} has both masks/ and instances.png; keep one ({folder})")
@@ -262,6 +287,16 @@ class FolderDataset:
             if oid not in files:
                 raise DataError(f"{path} lists object {oid!r} but {folder / 'masks' / (oid + '.png')} is missing")
         return objects, "masks"
+
+    def _check_colour(self, scene: str) -> None:
+        """Refuse a greyscale scene image (read from its header; a missing one fails later)."""
+        path = self._rgb_path(scene)
+        try:
+            info = image_info(path) if path.is_file() else None
+        except (OSError, DataError):
+            info = None  # unreadable or too large: that problem is recorded as a failure
+        if info is not None and info.grey:
+            raise DataError(f"{path} is a greyscale image; the folder dataset needs colour: save it as 8-bit RGB")
 
     # ------------------------------------------------------------------ public API
     def __len__(self) -> int:
@@ -297,6 +332,9 @@ class FolderDataset:
         pair = self.pairs[index]
         rng = np.random.default_rng([int(seed) & 0xFFFFFFFFFFFFFFFF, index])
         pid = self.problem_id(index)
+        for scene in (pair.source, pair.target):
+            if scene in self._missing:
+                return ProblemFailure(id=pid, reason=self._missing[scene], path=str(self._scene_dir(scene)))
         try:
             source, target = self._crops(pair.source, rng), self._crops(pair.target, rng)
         except ImageFileError as exc:
@@ -348,5 +386,6 @@ class FolderDataset:
                 continue  # not visible (enough) in this image
             crops.append(crop_from_mask(image, mask, key=f"folder:{scene}/{o.id}@{digest}{self._tag}",
                                         label=o.label, instance=o.instance, padding=self.padding,
-                                        background=self.background, min_area=self.min_area))
+                                        background=self.background, min_area=self.min_area,
+                                        square=self.square))
         return [crops[k] for k in rng.permutation(len(crops))]

@@ -35,8 +35,10 @@ import numpy as np
 
 from objm.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError, DataError
+from objm.images import ImageFileError, read_image
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
+from objm.yaml_strict import load_yaml, load_yaml_text
 from objm_datasets.lvis_index import index_paths, load_or_build_index
 
 __all__ = ["LvisDataset", "LvisPlan", "SPLITS", "default_classes", "read_class_list"]
@@ -50,11 +52,9 @@ PROBLEM_VERSION = 1
 
 def default_classes() -> list[str]:
     """The shipped class list (``classes`` of ``conf/dataset/lvis.yaml``: the 40 graspable classes)."""
-    import yaml
-
     from objm.paths import config_dir
 
-    return [str(c) for c in yaml.safe_load((config_dir() / "dataset" / "lvis.yaml").read_text())["classes"]]
+    return [str(c) for c in load_yaml(config_dir() / "dataset" / "lvis.yaml")["classes"]]
 
 
 def read_class_list(value: str | os.PathLike | Sequence[str] | None) -> list[str]:
@@ -79,9 +79,7 @@ def read_class_list(value: str | os.PathLike | Sequence[str] | None) -> list[str
         except OSError as exc:
             raise ConfigError(f"dataset.classes: cannot read class list file {path} ({exc.strerror or exc})") from None
         if path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            loaded = yaml.safe_load(text)
+            loaded = load_yaml_text(text, str(path))  # duplicate keys are an error
             names = loaded.get("classes") if isinstance(loaded, dict) else loaded
         else:
             names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
@@ -129,6 +127,7 @@ class LvisDataset:
         n_problems: problems that :meth:`problems` yields.
         padding: crop padding, a fraction of the mask box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
+        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
         index_dir: where the prepared index is kept (default next to the data, else the cache).
         crop_cache: keep crops in ``cache_dir("lvis", "crops")`` so each is cut once.
         show_progress: progress bar while the index is built.
@@ -139,7 +138,7 @@ class LvisDataset:
                  annotations: str | os.PathLike | None = None, classes: Any = None, min_area: float = 1024,
                  n_way: int = 8, n_problems: int = 200, padding: float = 0.1, background: Any = "keep",
                  index_dir: str | os.PathLike | None = None, crop_cache: bool = True, show_progress: bool = True,
-                 device: str | None = None) -> None:
+                 device: str | None = None, square: bool = False) -> None:
         if split not in SPLITS:
             raise ConfigError(f"split={split!r} is not valid for dataset 'lvis'; use one of: {', '.join(SPLITS)}")
         for name, value, low in (("n_way", n_way, 1), ("n_problems", n_problems, 0)):
@@ -147,7 +146,8 @@ class LvisDataset:
                 raise ConfigError(f"{name}={value!r} must be an integer >= {low}")
         if isinstance(min_area, bool) or not isinstance(min_area, (int, float)) or min_area < 0:
             raise ConfigError(f"min_area={min_area!r} must be a number of pixels >= 0, e.g. 1024 (32²)")
-        check_crop_options(padding=padding, background=background)  # min_area here filters annotations
+        check_crop_options(padding=padding, background=background, square=square)  # min_area filters annotations
+        self.square = bool(square)
         self.split, self.n_way, self.n_problems = split, n_way, n_problems
         self.min_area, self.padding = min_area, float(padding)
         self.background = background if background == "keep" else [int(v) for v in background]
@@ -171,7 +171,7 @@ class LvisDataset:
         self._fingerprint = int(hashlib.sha256(content.encode()).hexdigest()[:15], 16)
         # Crops depend on the annotation file (which path, which version), the rules and the crop options.
         tag = (f"{self.annotations.resolve()}|{index_paths(self.annotations, self._classes, min_area)[0].stem}|"
-               f"{self.padding}|{self.background}")
+               f"{self.padding}|{self.background}" + ("|square" if self.square else ""))
         self._crop_dir = cache_dir("lvis", "crops", hashlib.sha256(tag.encode()).hexdigest()[:16]) \
             if self.crop_cache else None
         self._images: OrderedDict[int, np.ndarray] = OrderedDict()  # a few decoded images (LRU)
@@ -297,6 +297,7 @@ class LvisDataset:
         ann = int(idx.ann_id[row])
         key = self.crop_key(ann) if (self.padding == 0.1 and self.background == "keep") \
             else f"{self.crop_key(ann)}?padding={self.padding}&background={self.background}"
+        key += "&square=true" if self.square and "?" in key else "?square=true" if self.square else ""
         label = idx.classes[int(idx.class_of[row])]
         cached = self._crop_dir / f"{ann}.png" if self._crop_dir is not None else None
         if cached is not None and cached.is_file():
@@ -309,7 +310,7 @@ class LvisDataset:
         image = self._image(int(idx.image_idx[row]))
         mask = mask_utils.decode(idx.rle(row)).astype(bool)
         crop = crop_from_mask(image, mask, key=key, label=label, padding=self.padding,
-                              background=self.background, min_area=1)
+                              background=self.background, min_area=1, square=self.square)
         self.crops_cut += 1
         if cached is not None:
             self._write_cached(cached, crop)
@@ -352,10 +353,10 @@ class LvisDataset:
         import cv2
 
         path = self.root / str(self.index.image_file[img])
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
-        if bgr is None:
-            what = "is missing" if not path.exists() else "cannot be read as an image"
-            raise _ImageError(f"image {path} {what}", path)
+        try:  # the header's pixel count is checked before decoding (OBJM_MAX_IMAGE_PIXELS)
+            bgr = read_image(path, cv2.IMREAD_COLOR)
+        except ImageFileError as exc:
+            raise _ImageError(exc.message, path) from None
         h, w = (int(v) for v in self.index.image_hw[img])
         if bgr.shape[:2] != (h, w):
             raise _ImageError(f"image {path} is {bgr.shape[1]}x{bgr.shape[0]} but the annotations say {w}x{h}", path)
@@ -370,8 +371,11 @@ class LvisDataset:
     def _read_cached(path: Path, key: str, label: str) -> Crop | None:
         import cv2
 
-        bgra = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if bgra is None or bgra.ndim != 3 or bgra.shape[2] != 4:
+        try:
+            bgra = read_image(path, cv2.IMREAD_UNCHANGED)
+        except ImageFileError:
+            return None  # missing, damaged or oversized: cut again
+        if bgra.ndim != 3 or bgra.shape[2] != 4:
             return None  # a damaged cache entry is cut again
         return Crop(image=np.ascontiguousarray(bgra[:, :, 2::-1]), mask=bgra[:, :, 3] > 127, label=label,
                     instance=None, key=key)

@@ -10,9 +10,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable
 
-import yaml
-
 from objm.console import percent
+from objm.yaml_strict import load_yaml
 
 __all__ = ["PAPER_TABLE3", "paper_table", "paper_row", "table3"]
 
@@ -23,7 +22,7 @@ SETTINGS = ("same_instance", "cross_instance")
 @lru_cache(maxsize=1)
 def paper_table() -> dict[str, Any]:
     """The shipped Table III: ``rows`` (paper row → setting → %) and ``matchers`` (objm name → row)."""
-    return yaml.safe_load(PAPER_TABLE3.read_text(encoding="utf-8"))
+    return load_yaml(PAPER_TABLE3)  # duplicate keys are an error
 
 
 def paper_row(matcher: str, config: dict[str, Any] | None, setting: str) -> dict[str, Any] | None:

@@ -22,6 +22,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from objm.errors import DataError
+from objm.images import read_image
 from objm.similarity import l2_normalise
 from objm.types import Crop, ProblemFailure
 
@@ -60,13 +61,8 @@ class CropSource:
 
 
 def _read_image(path: Path, flags: int) -> np.ndarray:
-    import cv2
-
-    data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else np.zeros(0, np.uint8)
-    image = cv2.imdecode(data, flags) if data.size else None
-    if image is None:
-        raise DataError(f"cannot read image {path} (missing, empty or not an image)")
-    return image
+    # The header's pixel count is checked before decoding (objm.images, OBJM_MAX_IMAGE_PIXELS).
+    return read_image(path, flags)
 
 
 def _folder_crop(path: Path, label: str) -> Crop:

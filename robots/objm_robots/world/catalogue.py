@@ -14,9 +14,8 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Iterable
 
-import yaml
-
-from objm.errors import ConfigError
+from objm.errors import ConfigError, DataError
+from objm.yaml_strict import load_yaml_text
 
 __all__ = [
     "ObjectInstance",
@@ -196,10 +195,10 @@ def _read(path: Path, base_palette: dict[str, tuple[float, ...]]) -> dict[str, A
     """
     if not path.is_file():
         raise ConfigError(f"catalogue file {path} does not exist; pass the path of a catalogue YAML")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"catalogue {path}: invalid YAML ({exc.__class__.__name__}: {exc})") from None
+    try:  # a duplicate key is an error (file, key, both lines), never "last one wins"
+        data = load_yaml_text(path.read_text(encoding="utf-8-sig"), f"catalogue {path}")
+    except DataError as exc:
+        raise ConfigError(exc.message) from None
     if not isinstance(data, dict):
         raise ConfigError(f"catalogue {path}: expected a mapping with 'version' and 'classes'")
     unknown = set(data) - {"version", "extends", "palette", "classes"}

@@ -29,9 +29,11 @@ def _shipped_config(kind: str, name: str) -> dict[str, Any]:
 
     from objm.paths import config_dir
     from objm.registry import default_registry
+    from objm.yaml_strict import load_yaml
 
     path = config_dir() / kind / f"{name}.yaml"
     if path.is_file():
+        load_yaml(path)  # a duplicate key: one line naming file, key and lines (OmegaConf's error is a traceback)
         data = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
         assert isinstance(data, dict)
         return {str(k): v for k, v in data.items() if not str(k).startswith("_")}

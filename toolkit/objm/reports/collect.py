@@ -162,10 +162,9 @@ def load_run(path: Path) -> RunEntry | Skipped:
     Returns:
         A :class:`RunEntry`, or a :class:`Skipped` with the reason and the fix.
     """
-    import yaml
-
-    from objm.errors import ConfigError
+    from objm.errors import ConfigError, DataError
     from objm.sharding import parse_shard
+    from objm.yaml_strict import DuplicateKeyError, load_yaml
 
     file = path / RESULTS
     if not file.is_file():
@@ -186,9 +185,11 @@ def load_run(path: Path) -> RunEntry | Skipped:
     config = None
     if (path / CONFIG).is_file():
         try:
-            loaded = yaml.safe_load((path / CONFIG).read_text(encoding="utf-8"))
+            loaded = load_yaml(path / CONFIG)
             config = loaded if isinstance(loaded, dict) else None
-        except (OSError, yaml.YAMLError):
+        except DuplicateKeyError as exc:  # an edited config: which value ran is unknown
+            return Skipped(path, f"{exc.message}: {_RERUN} to rewrite it")
+        except DataError:
             config = None
     return RunEntry(path=path, results=results, config=config, shard=shard)
 

@@ -48,6 +48,7 @@ PAPER_PROMPTS = {
     "file": "CLIP+ (tuned short descriptions)",
     "apc_descriptions": "CLIP+ (tuned short descriptions)",
     "ensemble": "CLIP++ (ensemble of ~20 prompts per class: 4 templates × descriptions)",
+    "apc_ensemble": "CLIP++ (ensemble of ~20 prompts per class: 4 templates × descriptions)",
 }
 #: Rows in the paper's order; other matchers follow, alphabetically.
 PAPER_ROW_ORDER = list(dict.fromkeys([*PAPER_MODELS.values(), *PAPER_PROMPTS.values()]))
@@ -84,9 +85,9 @@ class Reference:
 @lru_cache(maxsize=1)
 def paper_tables() -> dict[str, Any]:
     """The shipped tables: ``{"table1": {"title", "header", "columns", "rows": {row: [values]}}, …}``."""
-    import yaml
+    from objm.yaml_strict import load_yaml
 
-    return yaml.safe_load(TABLES_FILE.read_text(encoding="utf-8"))
+    return load_yaml(TABLES_FILE)  # duplicate keys are an error
 
 
 def paper_prompts(prompts: str | None) -> str | None:
