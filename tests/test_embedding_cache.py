@@ -55,15 +55,16 @@ def test_cached_embedder_embeds_each_unique_crop_once(tmp_path):
 
     def encode(crops):
         calls.append([c.key for c in crops])
-        return np.stack([np.full(4, float(int(c.key.split("/")[1])), np.float32) for c in crops])
+        # key + 1: an all-zero vector is never cached (see test_invalid_vectors_are_never_served).
+        return np.stack([np.full(4, float(int(c.key.split("/")[1])) + 1, np.float32) for c in crops])
 
     crops = [make_crop("red", f"c/{i}", seed=i) for i in range(4)]
     emb = CachedEmbedder(encode, EmbeddingCache(SIG, root=tmp_path))
     out = emb([crops[0], crops[1], crops[0]])  # a duplicate inside one call
-    assert calls == [["c/0", "c/1"]] and out[2, 0] == 0.0 and out[1, 0] == 1.0
+    assert calls == [["c/0", "c/1"]] and out[2, 0] == 1.0 and out[1, 0] == 2.0
     out = emb(crops)
     assert calls[-1] == ["c/2", "c/3"]
-    np.testing.assert_array_equal(out[:, 0], [0, 1, 2, 3])
+    np.testing.assert_array_equal(out[:, 0], [1, 2, 3, 4])
     assert (emb.embedded, emb.hits) == (4, 3)
     # Another run: everything from disk.
     fresh = CachedEmbedder(encode, EmbeddingCache(SIG, root=tmp_path))

@@ -5,10 +5,22 @@ Layout under ``<cache>/embeddings/<namespace[:2]>/<namespace>/``:
 - ``meta.json``: the signature the namespace hashes (model, weights fingerprint,
   preprocessing, library versions), for people and for ``objm`` tools;
 - ``seg-<time>-<random>.npy``: one float32 ``(n, d)`` array per write;
-- ``seg-<time>-<random>.keys``: its ``n`` entry keys, one per line, written *after* the
-  array. A segment exists for readers only once its ``.keys`` file does, and both are
-  written atomically (temp file + rename), so a crash never leaves a half entry, and
-  concurrent runs (a multirun sweep) each add their own segments without locks.
+- ``seg-<time>-<random>.keys``: a header line ``#objm-seg 2 rows=<n> dim=<d> blake2b=<hex>``
+  then its ``n`` entry keys, one per line, written *after* the array. A segment exists
+  for readers only once its ``.keys`` file does, and both are written atomically (temp
+  file + rename), so a crash never leaves a half entry, and concurrent runs (a multirun
+  sweep) each add their own segments without locks.
+
+Integrity: the header's ``blake2b`` is the digest (blake2b-128) of the whole ``.npy``
+file, header included, and it is committed by the same rename that makes the segment
+exist. The first time a process reads a segment it hashes the file and checks the
+digest, the row count and the shape; a segment that fails (bytes zeroed by a power
+loss, random bytes, a truncated file, a ``.keys`` file without the header) is dropped
+(its files removed, one warning per cache) and its crops count as misses, so they are
+embedded again and stored in a new segment. A vector that is not finite or is all
+zeros is never stored and never served (a miss). A cache folder that cannot be written
+means no cache (one warning, :func:`objm.paths.writable_cache_dir`); a failed write
+(disk full) skips the segment with one warning and the run goes on.
 
 The namespace is ``sha256`` of the signature; an entry key is ``sha256(crop key, content
 hash of the crop's image and mask)``, so a crop whose pixels changed under the same key is
@@ -20,7 +32,9 @@ index read (a few MB of keys) and no per-entry file.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import logging
 import os
 import time
 import uuid
@@ -31,15 +45,17 @@ from typing import Any
 
 import numpy as np
 
+from objm.cache_integrity import SEGMENT_MAGIC, DamagedSegment, file_digest, parse_segment_header, valid_rows
 from objm.io import atomic_open, atomic_write_json, atomic_write_text
-from objm.paths import cache_dir
+from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
 from objm.types import Crop
 
 __all__ = ["namespace_of", "crop_digest", "entry_key", "EmbeddingCache", "CachedEmbedder"]
 
+log = logging.getLogger("objm.cache")
+
 #: Segments beyond this many in a namespace are merged into one when the cache opens.
 COMPACT_AFTER = 256
-
 
 def namespace_of(signature: dict[str, Any]) -> str:
     """The namespace of a model: sha256 of its signature as canonical JSON.
@@ -82,7 +98,8 @@ class EmbeddingCache:
 
     Args:
         signature: what the embeddings depend on; hashed into the namespace.
-        root: cache root (default ``<objm cache>/embeddings``).
+        root: cache root (default ``<objm cache>/embeddings``, resolved on first use; a
+            folder that cannot be written means no on-disk cache, after one warning).
         memory_bytes: bound of the in-memory LRU (vectors only).
     """
 
@@ -90,17 +107,34 @@ class EmbeddingCache:
                  memory_bytes: int = 256 << 20) -> None:
         self.signature = dict(signature)
         self.namespace = namespace_of(self.signature)
-        base = Path(root) if root is not None else cache_dir("embeddings")
-        self.path = base / self.namespace[:2] / self.namespace
+        self._root = Path(root) if root is not None else None
+        self._path: Path | None = None
+        if root is None:
+            check_cache_root()  # OBJM_CACHE_DIR naming a file fails here, before a run writes anything
+        self._resolved = False
         self.memory_bytes = int(memory_bytes)
         self._lru: OrderedDict[str, np.ndarray] = OrderedDict()
         self._lru_bytes = 0
         self._index: dict[str, tuple[str, int]] = {}
         self._segments: set[str] = set()
+        self._headers: dict[str, tuple[int, int, str]] = {}
         self._arrays: dict[str, np.ndarray] = {}
         self._opened = False
+        self._writable = True
+        self._warned_damage = False
         self.hits = 0
         self.misses = 0
+        self.dropped_segments = 0  # segments that failed their integrity check
+        self.dropped_entries = 0  # entries they held (embedded again on request)
+
+    @property
+    def path(self) -> Path | None:
+        """This namespace's folder, or ``None`` when the cache folder cannot be written (no cache)."""
+        if not self._resolved:
+            self._resolved = True
+            base = self._root if self._root is not None else writable_cache_dir("embeddings")
+            self._path = None if base is None else base / self.namespace[:2] / self.namespace
+        return self._path
 
     # --- index ---------------------------------------------------------------------------
 
@@ -108,7 +142,7 @@ class EmbeddingCache:
         if self._opened:
             return
         self._opened = True
-        if not self.path.is_dir():
+        if self.path is None or not self.path.is_dir():
             return
         self._scan()
         if len(self._segments) > COMPACT_AFTER:
@@ -122,17 +156,28 @@ class EmbeddingCache:
 
     def _scan(self) -> None:
         """Index segments written since the last scan (by this or another process)."""
-        if not self.path.is_dir():
+        if self.path is None or not self.path.is_dir():
             return
         for keys_file in sorted(self.path.glob("seg-*.keys")):
             seg = keys_file.stem
             if seg in self._segments:
                 continue
             try:
-                keys = keys_file.read_text().split()
+                lines = keys_file.read_text().split("\n")
             except OSError:
                 continue  # removed by a concurrent compaction: its entries live in the merged segment
+            except UnicodeDecodeError:
+                lines = [""]
+            keys = [k for k in lines[1:] if k]
             self._segments.add(seg)
+            try:
+                header = parse_segment_header(lines[0])
+                if header[0] != len(keys):
+                    raise DamagedSegment(f"{len(keys)} keys but the header says {header[0]} rows")
+            except DamagedSegment as exc:
+                self._drop(seg, len(keys), str(exc))
+                continue
+            self._headers[seg] = header
             for row, key in enumerate(keys):
                 self._index[key] = (seg, row)
 
@@ -145,11 +190,41 @@ class EmbeddingCache:
         return key in self._lru or key in self._index
 
     def _array(self, seg: str) -> np.ndarray:
+        """The segment's array, checked against its header the first time (DamagedSegment if not)."""
         arr = self._arrays.get(seg)
         if arr is None:
-            arr = np.load(self.path / f"{seg}.npy", mmap_mode="r")
+            rows, dim, digest = self._headers[seg]
+            file = self.path / f"{seg}.npy"
+            if file_digest(file) != digest:
+                raise DamagedSegment("checksum mismatch")
+            try:
+                arr = np.load(file, mmap_mode="r", allow_pickle=False)
+            except ValueError as exc:
+                raise DamagedSegment(f"not a .npy array ({exc})") from None
+            if arr.shape != (rows, dim) or arr.dtype != np.float32:
+                raise DamagedSegment(f"shape {arr.shape} {arr.dtype}, header says ({rows}, {dim}) float32")
             self._arrays[seg] = arr
         return arr
+
+    def _drop(self, seg: str, n_entries: int, why: str) -> None:
+        """Forget a segment that failed its check, remove its files, warn (once per cache)."""
+        self._arrays.pop(seg, None)
+        self._headers.pop(seg, None)
+        for key in [k for k, (s, _) in self._index.items() if s == seg]:
+            del self._index[key]
+        self.dropped_segments += 1
+        self.dropped_entries += n_entries
+        file = self.path / f"{seg}.npy"
+        for suffix in (".keys", ".npy"):  # keys first: the segment stops existing for readers
+            try:
+                (self.path / f"{seg}{suffix}").unlink(missing_ok=True)
+            except OSError:
+                pass  # read-only: it is checked (and dropped) again next time
+        (log.debug if self._warned_damage else log.warning)(
+            "embedding cache segment %s failed its integrity check (%s): dropped, its %d crop(s) are "
+            "embedded again%s", file, why, n_entries,
+            "" if self._warned_damage else " (further damaged segments of this cache are dropped silently)")
+        self._warned_damage = True
 
     def _remember(self, key: str, vector: np.ndarray) -> None:
         if key in self._lru:
@@ -161,6 +236,16 @@ class EmbeddingCache:
             _, old = self._lru.popitem(last=False)
             self._lru_bytes -= old.nbytes
 
+    def _rows(self, seg: str, rows: list[int]) -> np.ndarray | None:
+        """Rows of a segment as float32, or None (unreadable; a damaged segment is dropped)."""
+        try:
+            return np.asarray(self._array(seg)[rows], dtype=np.float32)
+        except DamagedSegment as exc:
+            self._drop(seg, self._headers.get(seg, (0,))[0], str(exc))
+        except (OSError, ValueError, IndexError):
+            pass  # removed meanwhile (a concurrent compaction) or unreadable: embed again
+        return None
+
     # --- reads and writes ---------------------------------------------------------------
 
     def get_many(self, keys: Sequence[str]) -> tuple[dict[int, np.ndarray], list[int]]:
@@ -170,8 +255,9 @@ class EmbeddingCache:
             keys: entry keys (see :func:`entry_key`).
 
         Returns:
-            ``(found, missing)``: position → float32 vector for the keys present, and the
-            positions of the absent ones, in order.
+            ``(found, missing)``: position → float32 vector for the keys present (and
+            intact: finite, not all zeros, from a segment that passed its checksum), and
+            the positions of the others, in order.
         """
         self._open()
         found: dict[int, np.ndarray] = {}
@@ -194,12 +280,15 @@ class EmbeddingCache:
             else:
                 by_segment.setdefault(where[0], []).append((i, where[1]))
         for seg, items in by_segment.items():
-            try:
-                rows = np.asarray(self._array(seg)[[r for _, r in items]], dtype=np.float32)
-            except (OSError, ValueError, IndexError):
-                missing.extend(i for i, _ in items)  # unreadable segment: embed again
+            rows = self._rows(seg, [r for _, r in items])
+            if rows is None:
+                missing.extend(i for i, _ in items)
                 continue
-            for (i, _), vec in zip(items, rows):
+            ok = valid_rows(rows)
+            for (i, _), vec, good in zip(items, rows, ok):
+                if not good:
+                    missing.append(i)  # NaN, inf or all zeros: never served
+                    continue
                 vec = np.array(vec)  # own the memory: the LRU must not pin the mmap
                 found[i] = vec
                 self._remember(keys[i], vec)
@@ -208,7 +297,11 @@ class EmbeddingCache:
         return found, sorted(missing)
 
     def put_many(self, keys: Sequence[str], vectors: np.ndarray) -> None:
-        """Store vectors (one new segment; the array first, then its keys).
+        """Store vectors (one new segment; the array first, then its keys and checksum).
+
+        Rows that are not finite or are all zeros are not stored. A failed write (disk
+        full, read-only folder) stores nothing, warns once and turns storing off for this
+        cache: the run goes on.
 
         Args:
             keys: entry keys, one per row.
@@ -220,32 +313,64 @@ class EmbeddingCache:
         if not len(keys):
             return
         self._open()
-        self.path.mkdir(parents=True, exist_ok=True)
-        meta = self.path / "meta.json"
-        if not meta.exists():
-            atomic_write_json(meta, {"signature": self.signature, "namespace": self.namespace})
+        ok = valid_rows(vectors)
+        for row, key in enumerate(keys):
+            if ok[row]:
+                self._remember(key, vectors[row].copy())
+        if not ok.all():
+            keys = [k for k, good in zip(keys, ok) if good]
+            vectors = np.ascontiguousarray(vectors[ok])
+        if not keys or self.path is None or not self._writable:
+            return
         seg = f"seg-{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"
-        with atomic_open(self.path / f"{seg}.npy", "wb") as fh:
-            np.save(fh, vectors)
-        atomic_write_text(self.path / f"{seg}.keys", "\n".join(keys) + "\n")
+        buf = io.BytesIO()
+        np.save(buf, vectors, allow_pickle=False)
+        data = buf.getvalue()
+        header = (len(keys), vectors.shape[1], file_digest("", data))
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            meta = self.path / "meta.json"
+            if not meta.exists():
+                atomic_write_json(meta, {"signature": self.signature, "namespace": self.namespace})
+            with atomic_open(self.path / f"{seg}.npy", "wb") as fh:
+                fh.write(data)
+            atomic_write_text(self.path / f"{seg}.keys",
+                              "{} rows={} dim={} blake2b={}\n".format(SEGMENT_MAGIC, *header) + "\n".join(keys) + "\n")
+        except OSError as exc:
+            (self.path / f"{seg}.npy").unlink(missing_ok=True)
+            self._writable = False
+            cache_write_failed(self.path / f"{seg}.npy", exc)
+            return
         self._segments.add(seg)
+        self._headers[seg] = header
         for row, key in enumerate(keys):
             self._index[key] = (seg, row)
-            self._remember(key, vectors[row].copy())
 
     def compact(self) -> None:
-        """Merge every segment into one (fewer files to open; same entries)."""
+        """Merge every intact segment into one (fewer files to open; same entries)."""
         self._scan()
         old = sorted(self._segments)
-        if len(old) < 2:
+        if len(old) < 2 or self.path is None:
             return
-        keys = sorted(self._index)
-        vectors = np.stack([np.asarray(self._array(self._index[k][0])[self._index[k][1]], dtype=np.float32)
-                            for k in keys])
+        by_segment: dict[str, list[tuple[str, int]]] = {}
+        for key, (seg, row) in self._index.items():
+            by_segment.setdefault(seg, []).append((key, row))
+        keys: list[str] = []
+        parts: list[np.ndarray] = []
+        for seg, items in sorted(by_segment.items()):
+            rows = self._rows(seg, [r for _, r in items])
+            if rows is not None:
+                keys.extend(k for k, _ in items)
+                parts.append(rows)
+        if not keys:
+            return
         self._index.clear()
         self._segments.clear()
+        self._headers.clear()
         self._arrays.clear()
-        self.put_many(keys, vectors)
+        self.put_many(keys, np.concatenate(parts))
+        if not self._writable:
+            return  # the merged segment was not written: keep the old ones
         for seg in old:  # after the merged segment is committed: never a moment without the entries
             for suffix in (".keys", ".npy"):
                 (self.path / f"{seg}{suffix}").unlink(missing_ok=True)

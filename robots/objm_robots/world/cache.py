@@ -4,12 +4,22 @@ A key covers the render code's version, pybullet's version, the table, the appea
 (texture files by their bytes), the camera and every object (its catalogue signature,
 which hashes the asset file's bytes, and its pose). Anything else cannot change the
 pixels, so a key that exists on disk can be read instead of rendered.
+
+Integrity: each ``.npz`` carries, in its zip comment (``objm-render 1 blake2b=<hex>``,
+written in the same atomic rename as the arrays), the digest of its key and of every
+array's name, dtype, shape and bytes (:func:`objm.cache_integrity.arrays_digest`). A
+file that fails it (no comment, as a rewritten ``np.savez`` has; other pixels; an entry
+copied under another key; missing arrays; not a zip) is a damaged entry: :meth:`RenderCache.load`
+returns ``None`` (one warning per cache), so the scene is rendered again and the file
+replaced. A cache folder that cannot be written means no cache (one warning); a failed
+write (disk full) skips the entry with one warning and turns storing off for the run.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import zipfile
 from functools import lru_cache
@@ -18,15 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
+from objm.cache_integrity import arrays_digest
 from objm.io import atomic_open
-
-from objm.paths import cache_dir
+from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
 from objm_robots.world.appearance import Appearance
 from objm_robots.world.camera import Camera
 from objm_robots.world.catalogue import Catalogue
 from objm_robots.world.scene import SceneSpec, Table
 
 __all__ = ["RENDER_VERSION", "render_key", "RenderCache"]
+
+log = logging.getLogger("objm.cache")
+
+#: The zip comment of an entry: this prefix, then the digest.
+_COMMENT = b"objm-render 1 blake2b="
 
 #: Bump when anything that changes rendered pixels changes (renderer call, table, shading).
 RENDER_VERSION = 1
@@ -59,52 +74,100 @@ def render_key(
 
 
 class RenderCache:
-    """A folder of ``<key[:2]>/<key>.npz`` files of named arrays, written atomically.
+    """A folder of ``<key[:2]>/<key>.npz`` files of named arrays, written atomically, checksummed.
 
     Args:
         root: the folder; ``None`` is ``cache_dir("sim", "renders")``, resolved on first
-            use (so ``$OBJM_CACHE_DIR`` set after construction still counts).
+            use (so ``$OBJM_CACHE_DIR`` set after construction still counts). A folder
+            that cannot be written means no cache (:attr:`root` is ``None``).
     """
 
     def __init__(self, root: str | os.PathLike | None = None) -> None:
         self._root = Path(root) if root is not None else None
+        self._resolved = root is not None
+        if root is None:
+            check_cache_root()  # OBJM_CACHE_DIR naming a file fails here, before a run writes anything
+        self._writable = True
+        self._warned = False
+        self.damaged = 0  # entries that failed their check (rendered again)
 
     @property
-    def root(self) -> Path:
-        """The cache folder."""
-        if self._root is None:
-            self._root = cache_dir("sim", "renders")
+    def root(self) -> Path | None:
+        """The cache folder, or ``None`` when it cannot be written (no cache)."""
+        if not self._resolved:
+            self._resolved = True
+            self._root = writable_cache_dir("sim", "renders")
         return self._root
 
-    def path(self, key: str) -> Path:
-        """The file of ``key``."""
-        return self.root / key[:2] / f"{key}.npz"
+    def path(self, key: str) -> Path | None:
+        """The file of ``key`` (``None`` without a cache)."""
+        return None if self.root is None else self.root / key[:2] / f"{key}.npz"
 
-    def load(self, key: str) -> dict[str, np.ndarray] | None:
-        """The arrays stored under ``key``, or ``None`` if absent or unreadable."""
-        path = self.path(key)
-        if not path.is_file():
-            return None
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                return {name: data[name] for name in data.files}
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-            return None  # a damaged file is treated as absent, rendered again and replaced
+    def load(self, key: str, names: tuple[str, ...] = ()) -> dict[str, np.ndarray] | None:
+        """The arrays stored under ``key``, or ``None`` if absent, unreadable or damaged.
 
-    def save(self, key: str, **arrays: np.ndarray) -> Path:
-        """Store arrays under ``key`` (temp file in the same folder, then ``os.replace``).
+        Args:
+            key: the entry's key.
+            names: arrays the caller needs; an entry without one of them is damaged.
 
         Returns:
-            The file written.
+            name → array, only for an entry whose checksum matches.
         """
         path = self.path(key)
+        if path is None or not path.is_file():
+            return None
+        try:
+            with zipfile.ZipFile(path) as zf:
+                comment = zf.comment
+                arrays = {}
+                for member in zf.namelist():
+                    with zf.open(member) as fh:
+                        arrays[member.removesuffix(".npy")] = np.lib.format.read_array(fh, allow_pickle=False)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+            return self._damaged(path, f"unreadable ({type(exc).__name__})")
+        if not comment.startswith(_COMMENT):
+            return self._damaged(path, "no checksum")
+        if comment[len(_COMMENT):].decode("ascii", "replace") != arrays_digest(key, arrays):
+            return self._damaged(path, "checksum mismatch")
+        if missing := [n for n in names if n not in arrays]:
+            return self._damaged(path, f"no array {', '.join(missing)}")
+        return arrays
+
+    def _damaged(self, path: Path, why: str) -> None:
+        self.damaged += 1
+        (log.debug if self._warned else log.warning)(
+            "render cache entry %s is damaged (%s): rendering it again%s", path, why,
+            "" if self._warned else " (further damaged entries of this cache are re-rendered silently)")
+        self._warned = True
+        return None
+
+    def save(self, key: str, **arrays: np.ndarray) -> Path | None:
+        """Store arrays and their checksum under ``key`` (temp file in the same folder, then ``os.replace``).
+
+        A failed write (disk full, read-only folder) stores nothing, warns once and turns
+        storing off for this cache: the caller goes on.
+
+        Returns:
+            The file written, or ``None``.
+        """
+        path = self.path(key)
+        if path is None or not self._writable:
+            return None
+        arrays = {name: np.ascontiguousarray(arr) for name, arr in arrays.items()}
+        digest = arrays_digest(key, arrays)
         # np.savez_compressed uses zlib level 6; level 1 is ~3x faster for ~10% more bytes.
         # No fsync: a cache entry lost in a crash is simply rendered again.
-        with atomic_open(path, "wb", fsync=False) as fh, \
-                zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-            for name, arr in arrays.items():
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+        try:
+            with atomic_open(path, "wb", fsync=False) as fh, \
+                    zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+                for name, arr in arrays.items():
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, arr, allow_pickle=False)
+                zf.comment = _COMMENT + digest.encode("ascii")
+        except OSError as exc:
+            self._writable = False
+            cache_write_failed(path, exc)
+            return None
         return path
 
 
