@@ -11,7 +11,8 @@ seed: 0
 # Where models run: auto (cuda > mps > cpu), cpu, cuda, cuda:N or mps.
 device: auto
 # Problems a dataset cannot build (unreadable image, …) go to failures.jsonl and the run
-# goes on; it stops once more than this fraction of n_problems (and at least one) failed.
+# goes on; it stops once more than this fraction of n_problems (and at least one) failed;
+# 0 allows no failure at all.
 max_failure_rate: 0.05
 # Problems are processed in chunks of this many: a matcher with a `prepare(crops)` method
 # embeds each chunk's unique crops in large batches before the per-problem matching.

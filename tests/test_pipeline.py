@@ -260,3 +260,44 @@ def test_too_many_unbuildable_problems_abort_the_run(cli, toy_plugins, tmp_path)
     # The good problems built before the abort are scored and kept.
     kept = read_jsonl(run_dir / "problems.jsonl")
     assert len(kept) >= 3 and all(int(r["id"][4:]) % 2 == 0 for r in kept)
+
+
+def test_max_failure_rate_zero_allows_no_failure(cli, toy_plugins, tmp_path):
+    args = ["dataset=toy", "matcher=ground_truth", "n_problems=20", "dataset.fail_every=20"]  # one failure
+    code, _, err = cli("run", *args, "max_failure_rate=0", f"hydra.run.dir={tmp_path / 'zero'}")
+    assert code == 1
+    assert "1 problem(s) could not be built, more than max_failure_rate=0.0 allows" in err
+    assert not (tmp_path / "zero" / "results.json").exists()
+    # Any positive rate still allows at least one.
+    _run(cli, *args, "max_failure_rate=0.01", f"hydra.run.dir={tmp_path / 'some'}")
+    assert json.loads((tmp_path / "some" / "results.json").read_text())["failures"] == 1
+
+
+@pytest.mark.parametrize("seed", [2**64, 2**32, -1, "abc"])
+def test_seed_out_of_range_is_a_one_line_error(cli, toy_plugins, tmp_path, seed):
+    code, _, err = cli("run", "dataset=toy", "matcher=random", "n_problems=2", f"seed={seed}",
+                       f"hydra.run.dir={tmp_path / 'run'}")
+    assert code == 2
+    wraps = ": a larger seed would wrap around to the problems of a smaller one" if seed in (2**64, 2**32) else ""
+    assert err.strip().splitlines()[-1] == (
+        f"error: seed must be an integer in 0…4294967295 (2**32 - 1), got {seed!r}{wraps} — e.g. seed=0")
+    assert not (tmp_path / "run" / "config.yaml").exists()
+
+
+def test_largest_seed_is_accepted():
+    from omegaconf import OmegaConf
+
+    from objm.pipeline import MAX_SEED, validate_knobs
+
+    assert validate_knobs(OmegaConf.create({"n_way": 2, "n_problems": 1, "seed": MAX_SEED})).seed == 2**32 - 1
+
+
+@pytest.mark.parametrize("override, message", [
+    ("n_way=abc", "n_way must be an integer >= 1, got 'abc'"),
+    ("seed=18446744073709551616", "seed must be an integer in 0…4294967295"),
+    ("max_failure_rate=2", "max_failure_rate must be a fraction in [0, 1]"),
+])
+def test_config_show_validates_knobs_as_run_does(cli, toy_plugins, override, message):
+    code, out, err = cli("config", "show", override)
+    assert code == 2
+    assert message in err and out == ""

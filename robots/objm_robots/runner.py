@@ -23,8 +23,9 @@ from omegaconf import DictConfig, OmegaConf
 from objm.errors import ConfigError
 from objm.hydra_bridge import plugin_config, plugin_name
 from objm.io import append_line, read_appended_records
-from objm.pipeline import build_plugin
+from objm.pipeline import build_plugin, validate_seed
 from objm.provenance import provenance
+from objm.resume import seal as seal_record
 from objm.rundir import RESULTS_SCHEMA_VERSION, RunDir
 from objm_robots.episode import STAGES, run_episode
 from objm_robots.pictures import save_matches, save_overview, save_rollout
@@ -47,11 +48,38 @@ def _int(cfg: DictConfig, key: str, minimum: int) -> int:
     return value
 
 
-def read_episodes(path: Path) -> dict[int, dict[str, Any]]:
+def _verify_episode(record: dict[str, Any]) -> str | None:
+    """Why an ``episodes.jsonl`` line cannot be reused, or None (its counts must add up)."""
+    episode, objects, matching = record.get("episode"), record.get("objects"), record.get("matching")
+    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0 or not isinstance(objects, list) \
+            or not isinstance(matching, dict):
+        return "malformed episode"
+    correct, valid = matching.get("correct"), matching.get("valid")
+    if any(isinstance(v, bool) or not isinstance(v, int) for v in (correct, valid)) or not 0 <= correct <= valid:
+        return "matching counts out of range"
+    if record.get("n_objects") != len(objects) \
+            or record.get("objects_in_place") != sum(bool(o.get("success")) for o in objects if isinstance(o, dict)):
+        return "object counts do not add up"
+    return None
+
+
+def read_episodes(path: Path, seal: tuple[str, dict[str, Any]] | None = None) -> dict[int, dict[str, Any]]:
     """Finished episodes in ``episodes.jsonl``, by index (a truncated last line is dropped,
-    and the file rewritten without it so appends start clean)."""
-    return read_appended_records(path, key=lambda r: r["episode"],
-                                 valid=lambda r: isinstance(r.get("episode"), int) and "objects" in r)
+    and the file rewritten without it so appends start clean).
+
+    Args:
+        path: the file.
+        seal: ``(config_hash, config_knobs)`` of this run (:meth:`objm.rundir.RunDir.seal_for`): only lines
+            sealed with it are reused (a line of another config refuses the file; an unsealed, edited or
+            inconsistent one is run again). None: read without those checks (reports).
+    """
+    if seal is None:
+        return read_appended_records(path, key=lambda r: r["episode"],
+                                     valid=lambda r: isinstance(r.get("episode"), int) and "objects" in r)
+    from objm.resume import read_sealed_records
+
+    return read_sealed_records(path, key=lambda r: r["episode"], chash=seal[0], knobs=seal[1],
+                               verify=_verify_episode, what="episode")
 
 
 def _task(cfg: DictConfig) -> RearrangeTask:
@@ -79,11 +107,9 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
     Returns:
         The ``results.json`` content.
     """
-    from objm.console import progress
-
     t_start = time.perf_counter()
     episodes = _int(cfg, "episodes", 1)
-    seed = _int(cfg, "seed", 0)
+    seed = validate_seed(cfg.get("seed"))
     retries = _int(cfg, "grasp_retries", 0)
     fmt = str(cfg.get("record_format", "gif"))
     if fmt not in _FORMATS:
@@ -100,9 +126,26 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
     resolved.pop("hydra", None)
 
     rd = RunDir(run_dir)
+    try:
+        with rd.lock():
+            return _run_locked(rd, resolved, overrides, cfg, task, env, segmenter, matcher, assigner,
+                               episodes=episodes, seed=seed, retries=retries, fmt=fmt, record=record,
+                               pictures=pictures, choices=choices, show_progress=show_progress, t_start=t_start)
+    finally:
+        env.close()  # idempotent: also when the directory is refused or held by another run
+
+
+def _run_locked(rd: RunDir, resolved: dict[str, Any], overrides: list[str], cfg: DictConfig, task: RearrangeTask,
+                env: Any, segmenter: Any, matcher: Any, assigner: Any, *, episodes: int, seed: int, retries: int,
+                fmt: str, record: bool, pictures: bool, choices: dict[str, str] | None, show_progress: bool,
+                t_start: float) -> dict[str, Any]:
+    """:func:`run_rearrangement`'s work, with the run directory held."""
+    from objm.console import progress
+
     resumed = rd.prepare(resolved, overrides)
     path = rd.path / EPISODES
-    records = read_episodes(path) if resumed else {}
+    seal = rd.seal_for(resolved)
+    records = read_episodes(path, seal) if resumed else {}
     if not resumed and path.exists():
         path.unlink()
     reused = len([i for i in records if i < episodes])
@@ -128,7 +171,7 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
                     save_rollout(folder / f"rollout.{fmt}", art.frames, fps=1.0 / (env.video_every * env.time_step))
                     # robot.wrist_camera=true: one wrist view above each object before its grasp.
                     save_rollout(folder / f"wrist.{fmt}", art.wrist, fps=1.0)
-                append_line(path, json.dumps(rec, separators=(",", ":")))
+                append_line(path, json.dumps(seal_record(rec, *seal), separators=(",", ":")))
                 records[i] = rec
                 bar.update(job, advance=1)
     except KeyboardInterrupt:
@@ -143,6 +186,7 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
         "schema_version": RESULTS_SCHEMA_VERSION,
         "command": "rearrange",
         "status": "complete",
+        "config_hash": seal[0],
         "seed": seed,
         "robot": plugin_name(cfg.robot, "robot"),
         "segmenter": plugin_name(cfg.segmenter, "segmenter"),

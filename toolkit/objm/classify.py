@@ -32,7 +32,7 @@ from objm.crop_sources import crop_source
 from objm.errors import ConfigError, DataError
 
 __all__ = ["semantic_matcher", "text_features", "rank_predictions", "summarise", "random_guess", "run_classify",
-           "PREDICTIONS", "TOP_K"]
+           "verify_prediction", "PREDICTIONS", "TOP_K"]
 
 log = logging.getLogger("objm.classify")
 
@@ -145,14 +145,37 @@ def summarise(records: Iterable[dict[str, Any]], classes: Sequence[str]) -> dict
     }
 
 
-def _read_predictions(path: Path, classes: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """Finished predictions by crop key; a torn last line (a killed run) is dropped and the file rewritten."""
-    from objm.io import read_appended_records
-
+def verify_prediction(record: dict[str, Any], classes: Sequence[str]) -> str | None:
+    """Why a ``predictions.jsonl`` line cannot be reused, or None: its label, rank and top-5 must agree."""
     known = set(classes)
-    return read_appended_records(
-        path, key=lambda r: str(r["key"]),
-        valid=lambda r: r.get("label") in known and isinstance(r.get("rank"), int) and bool(r.get("predictions")))
+    label, rank, preds = record.get("label"), record.get("rank"), record.get("predictions")
+    if not isinstance(record.get("key"), str) or label not in known:
+        return "unknown key or label"
+    if not isinstance(preds, list) or len(preds) != min(TOP_K, len(classes)) \
+            or not all(isinstance(p, dict) and p.get("label") in known for p in preds):
+        return "malformed predictions"
+    names = [p["label"] for p in preds]
+    scores = [p.get("score") for p in preds]
+    if len(set(names)) != len(names) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in scores) \
+            or any(a < b for a, b in zip(scores, scores[1:])):
+        return "malformed predictions"
+    if isinstance(rank, bool) or not isinstance(rank, int) or not 1 <= rank <= len(classes):
+        return "rank out of range"
+    if (rank <= len(names) and names[rank - 1] != label) or (rank > len(names) and label in names):
+        return "rank does not follow from the predictions"
+    return None
+
+
+def _read_predictions(path: Path, classes: Sequence[str], seal: tuple[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Finished, verified predictions by crop key (:func:`objm.resume.read_sealed_records`).
+
+    A torn last line (a killed run) is dropped; a line of another config refuses the file;
+    an unsealed (older objm), edited or inconsistent line is dropped and its crop classified again.
+    """
+    from objm.resume import read_sealed_records
+
+    return read_sealed_records(path, key=lambda r: str(r["key"]), chash=seal[0], knobs=seal[1],
+                               verify=lambda r: verify_prediction(r, classes), what="prediction")
 
 
 def _batches(items: Iterator[Any], size: int) -> Iterator[list[Any]]:
@@ -180,6 +203,15 @@ def run_classify(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[st
     Returns:
         The ``results.json`` content.
     """
+    from objm.rundir import RunDir
+
+    with RunDir(run_dir).lock():
+        return _classify_locked(cfg, run_dir, overrides, choices, show_progress)
+
+
+def _classify_locked(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[str],
+                     choices: dict[str, str] | None, show_progress: bool) -> dict[str, Any]:
+    """:func:`run_classify`'s work, with the run directory held."""
     from contextlib import nullcontext
 
     from objm.console import progress
@@ -207,12 +239,13 @@ def run_classify(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[st
     if rd.prepare(resolved, overrides, ignore=PRESENTATION_KNOBS):
         log.info("resuming %s", rd.path)
     pred_path = rd.path / PREDICTIONS
-    done = _read_predictions(pred_path, classes)
+    seal = rd.seal_for(resolved)
+    done = _read_predictions(pred_path, classes, seal)
     index = {c: i for i, c in enumerate(classes)}
     new = 0
     bar = progress()
     task = bar.add_task("classifying", total=None, completed=len(done))
-    with ProblemLog(pred_path) as plog, (bar if show_progress else nullcontext()):
+    with ProblemLog(pred_path, sealed=seal) as plog, (bar if show_progress else nullcontext()):
         for chunk in _batches(source.crops(set(done)), int(cfg.get("chunk_size", 256))):
             scores = semantic_features(matcher.features(chunk), s)
             top, rank = rank_predictions(scores, [index[c.label] for c in chunk])
@@ -232,6 +265,7 @@ def run_classify(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[st
     prompts_name = (prompts_node.get("_name_") if isinstance(prompts_node, DictConfig) else prompts_node) or "template"
     results: dict[str, Any] = {
         "schema_version": RESULTS_SCHEMA_VERSION, "command": "classify", "status": "complete",
+        "config_hash": seal[0],
         "metrics": metrics,
         "confusion": metrics["confusion"],  # where `objm report` reads it
         "n_problems": source.stats.get("problems", 0), "n_crops": metrics["n_crops"], "classes": classes,

@@ -337,6 +337,10 @@ def launch(config_name: str, task: Callable[[DictConfig], Any], overrides: list[
             out_dir = cfg.hydra.sweep.dir if multirun else cfg.hydra.run.dir
         except Exception as exc:
             raise translate_hydra_error(exc) from exc
+        if not multirun:  # a user's own folder is refused before Hydra writes .hydra/ into it
+            from objm.rundir import refuse_foreign_dir
+
+            refuse_foreign_dir(out_dir)
         check_writable(out_dir)
         try:
             if multirun:

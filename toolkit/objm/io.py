@@ -6,6 +6,7 @@ and renames it over the destination (``os.replace`` is atomic on POSIX and Windo
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -13,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, Callable, Hashable, Iterator
 
-__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "append_line", "read_appended_records"]
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "append_line", "write_all", "read_appended_records"]
 
 
 @contextmanager
@@ -71,12 +72,40 @@ def atomic_write_json(path: str | os.PathLike, data: Any) -> None:
 def append_line(path: str | os.PathLike, line: str) -> None:
     """Append one line to a log-like file (e.g. ``problems.jsonl``) and flush it to disk.
 
-    A crash can leave at most a truncated last line, which readers of such files skip.
+    A crash can leave at most a truncated last line, which readers of such files skip. A
+    failed write (disk full) is cut back off the file, so the lines before it stay whole.
+
+    Raises:
+        OutputError: the line cannot be written (an ``OSError`` too), naming the file.
     """
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write(line.rstrip("\n") + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
+    from objm.errors import OutputError
+
+    data = (line.rstrip("\n") + "\n").encode("utf-8")
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    try:
+        start = os.fstat(fd).st_size
+        write_all(fd, data)
+    except OSError as exc:
+        try:
+            os.ftruncate(fd, start)
+        except OSError:
+            pass
+        why = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+        raise OutputError(f"cannot write {path}: {why}; the lines written before are kept",
+                          hint="free space, then rerun the same command to resume") from exc
+    finally:
+        os.close(fd)
+
+
+def write_all(fd: int, data: bytes) -> None:
+    """Write every byte of ``data`` to the file descriptor ``fd`` and flush it to disk."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+    os.fsync(fd)
 
 
 def read_appended_records(path: str | os.PathLike, key: Callable[[dict[str, Any]], Hashable],

@@ -26,6 +26,7 @@ from typing import Any, Iterator
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from objm.assignment import assign_problem
 from objm.errors import ConfigError, DataError, ObjmError
 from objm.hydra_bridge import plugin_config, plugin_name
 from objm.metrics import score_problem
@@ -35,7 +36,8 @@ from objm.rundir import PRESENTATION_KNOBS, RESULTS_SCHEMA_VERSION, RunDir
 from objm.sharding import numbered_ids, parse_shard, shard_problems
 from objm.types import Crop, MatchingProblem, ProblemFailure
 
-__all__ = ["Knobs", "validate_knobs", "parse_shard", "build_plugin", "run_benchmark", "problem_record"]
+__all__ = ["Knobs", "validate_knobs", "validate_seed", "MAX_SEED", "parse_shard", "build_plugin", "run_benchmark",
+           "problem_record"]
 
 log = logging.getLogger("objm.run")
 
@@ -65,6 +67,25 @@ def _int_knob(cfg: DictConfig, key: str, minimum: int) -> int:
     return value
 
 
+#: Seeds objm accepts: every consumer uses them without wrap-around (datasets fold them into
+#: 64-bit entropy words, prompt tuning's split into 32 bits), so 2**32 and 0 never coincide.
+MAX_SEED = 2**32 - 1
+
+
+def validate_seed(value: Any) -> int:
+    """The ``seed`` knob, checked to be an integer in ``0 … MAX_SEED``.
+
+    Raises:
+        ConfigError: in one line, naming the value and the range.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
+        wraps = isinstance(value, int) and not isinstance(value, bool) and value > MAX_SEED
+        raise ConfigError(f"seed must be an integer in 0…{MAX_SEED} (2**32 - 1), got {value!r}"
+                          + (": a larger seed would wrap around to the problems of a smaller one" if wraps else ""),
+                          hint="e.g. seed=0")
+    return value
+
+
 def validate_knobs(cfg: DictConfig) -> Knobs:
     """Check the top-level knobs (``n_way``, ``n_problems``, ``seed``, ``device``, ``shard``, plots…) before any work."""
     device = str(cfg.get("device", "auto"))
@@ -81,7 +102,7 @@ def validate_knobs(cfg: DictConfig) -> Knobs:
     return Knobs(
         n_way=_int_knob(cfg, "n_way", 1),
         n_problems=_int_knob(cfg, "n_problems", 1),
-        seed=_int_knob(cfg, "seed", 0),
+        seed=validate_seed(cfg.get("seed")),
         device=device,
         max_failure_rate=float(rate),
         chunk_size=_int_knob(cfg, "chunk_size", 1) if "chunk_size" in cfg else 256,
@@ -98,17 +119,25 @@ def build_plugin(kind: str, node: DictConfig) -> Any:
     Args:
         kind: plugin kind (``matcher``, ``dataset``, …).
         node: its config node; ``_name_`` names the plugin, the rest are keyword arguments.
+
+    Raises:
+        ConfigError: a value does not fit the constructor's parameter types (one line
+            naming the plugin, the parameter, the expected type and the value).
+        PluginError: the constructor rejected its config with a TypeError/ValueError.
     """
+    from objm.registry import build_plugin_checked
+
     try:
         kwargs = plugin_config(node)
     except Exception as exc:  # unresolvable interpolation and similar
         raise ConfigError(f"invalid {kind} config: {' '.join(str(exc).split())}") from exc
-    return create_plugin(kind, plugin_name(node, kind), **kwargs)
+    return build_plugin_checked(kind, plugin_name(node, kind), **kwargs)
 
 
 def problem_record(problem: MatchingProblem, assignment: np.ndarray, correct: int, valid: int,
-                   per_target: list[bool | None]) -> dict[str, Any]:
-    """One ``problems.jsonl`` line."""
+                   per_target: list[bool | None], source_assignment: list[int] | None = None,
+                   per_source: list[bool | None] | None = None) -> dict[str, Any]:
+    """One ``problems.jsonl`` line (with ``source_assignment``/``source_correct`` when scored per source)."""
     return {
         "id": problem.id,
         "source": [c.key for c in problem.source],
@@ -122,6 +151,8 @@ def problem_record(problem: MatchingProblem, assignment: np.ndarray, correct: in
         "target_correct": per_target,
         "correct": int(correct),
         "valid": int(valid),
+        **({"source_assignment": source_assignment, "source_correct": per_source}
+           if source_assignment is not None else {}),
         **({"meta": problem.meta} if problem.meta else {}),
     }
 
@@ -206,6 +237,14 @@ def _reusable(run_dir: str | Path, resolved: dict[str, Any], knobs: Knobs) -> di
     return results
 
 
+def _generated_ids(dataset: Any, shard: tuple[int, int] | None) -> set[str] | None:
+    """The problem ids this config generates (this shard's), where the dataset numbers its problems."""
+    ids = numbered_ids(dataset)
+    if ids is None:
+        return None
+    return set(ids) if shard is None else {pid for k, pid in enumerate(ids) if k % shard[1] == shard[0]}
+
+
 def _build_one(dataset: Any, seed: int, problem_id: str, ids: set[str]) -> MatchingProblem | None:
     """Problem ``problem_id`` of a finished run, built alone where the dataset allows it."""
     if problem_id not in ids:
@@ -226,6 +265,10 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
                   show_progress: bool = True) -> dict[str, Any]:
     """Benchmark the configured matcher on the configured dataset.
 
+    The run holds the run directory's lock throughout (a second run into it stops with
+    one line naming the holder), and refuses a non-empty folder that is not an objm run
+    directory before writing anything.
+
     Args:
         cfg: the composed run config (``dataset``, ``matcher``, ``assigner`` and knobs).
         run_dir: the run directory (rerunning into it resumes).
@@ -236,6 +279,14 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
     Returns:
         The ``results.json`` content.
     """
+    validate_knobs(cfg)  # a bad knob fails before the directory is touched
+    with RunDir(run_dir).lock():
+        return _run_locked(cfg, run_dir, overrides, choices, show_progress)
+
+
+def _run_locked(cfg: DictConfig, run_dir: str | Path, overrides: list[str], choices: dict[str, str] | None,
+                show_progress: bool) -> dict[str, Any]:
+    """:func:`run_benchmark`'s work, with the run directory held."""
     from objm.console import progress
 
     from objm.reports.plots import RunPlots
@@ -257,7 +308,7 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
 
     rd = RunDir(run_dir)
     resumed = rd.prepare(resolved, overrides, ignore=PRESENTATION_KNOBS)
-    done = rd.finished_problems()
+    done = rd.finished_problems(resolved, ids=_generated_ids(dataset, knobs.shard))
     if resumed:
         log.info("resuming %s: %d problem(s) already scored", rd.path, len(done))
     problems, shard_total = shard_problems(dataset, knobs.seed, set(done), knobs.shard)
@@ -280,13 +331,14 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
             raise DataError(f"matcher {matcher_name!r} returned a similarity of shape {similarity.shape} "
                             f"for problem {problem.id!r}; expected {expected} (targets × sources)")
         try:
-            assignment = np.asarray(assigner.assign(similarity))
+            assignment, by_source = assign_problem(matcher, assigner, similarity)
         except DataError as exc:
             raise DataError(f"problem {problem.id!r}: {exc}") from exc
         t = timer.add("assignment", t)
-        return similarity, assignment, score_problem(problem, assignment)
+        return similarity, assignment, score_problem(problem, assignment, source_assignment=by_source)
 
-    allowed_failures = max(1, int(knobs.max_failure_rate * total))
+    # max_failure_rate=0 allows none; any other rate allows at least one.
+    allowed_failures = 0 if knobs.max_failure_rate == 0 else max(1, math.floor(knobs.max_failure_rate * total + 1e-9))
     failures = 0
     prepare = getattr(matcher, "prepare", None)
     # A matcher may score a whole chunk at once (stacked matrix products instead of a
@@ -295,7 +347,7 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
     bar = progress()
     task = bar.add_task("matching", total=total, completed=min(len(done), total))
     try:
-        with rd.problem_log() as plog, rd.failure_log() as flog, (bar if show_progress else nullcontext()):
+        with rd.problem_log(resolved) as plog, rd.failure_log() as flog, (bar if show_progress else nullcontext()):
             t = time.perf_counter()
             for chunk in _chunks(problems, knobs.chunk_size):
                 t = timer.add("problems", t)
@@ -320,7 +372,8 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
                 for k, problem in enumerate(todo):
                     similarity, assignment, score = match(problem, batch[k] if batch is not None else None)
                     plots.offer(problem, similarity, assignment, score.per_target)
-                    record = problem_record(problem, assignment, score.correct, score.valid, score.per_target)
+                    record = problem_record(problem, assignment, score.correct, score.valid, score.per_target,
+                                            score.source_assignment, score.per_source)
                     plog.add(record)
                     records[problem.id] = record
                     new += 1
@@ -356,6 +409,8 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
     results: dict[str, Any] = {
         "schema_version": RESULTS_SCHEMA_VERSION,
         "command": "run",
+        # Ties this file to the config that computed it (reuse checks it; objm.resume).
+        "config_hash": rd.seal_for(resolved)[0],
         "status": "complete",
         "metrics": {"accuracy": accuracy if valid else None, "correct": correct, "valid": valid},
         "n_problems": len(records),

@@ -3,10 +3,17 @@
 Writes are atomic (``results.json``, ``config.yaml``) or append-only with a tolerant
 reader (``problems.jsonl``), so a killed run leaves nothing that looks complete and a
 rerun into the same directory resumes where it stopped.
+
+Nothing reused is believed unchecked: each ``problems.jsonl`` line is sealed with the
+run's config hash and a checksum (:mod:`objm.resume`), and on resume its counts are
+re-derived from its assignment; ``results.json`` is reused only under the same config
+hash. One run at a time holds the directory (:mod:`objm.runlock`), and a non-empty folder
+that is not an objm run directory is refused rather than written into.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import math
@@ -18,9 +25,14 @@ from typing import Any, Iterable
 import yaml
 
 from objm.errors import ConfigError, DataError, OutputError
-from objm.io import atomic_write_json, atomic_write_text, read_appended_records
+from objm import io as objm_io
+from objm.io import atomic_write_json, atomic_write_text
+from objm.resume import PROBLEM_FIELDS  # noqa: F401  (re-exported: it used to live here)
+from objm.resume import config_hash, config_knobs, read_sealed_records, seal, verify_problem_record
+from objm.runlock import LOCK, run_dir_lock
 
-__all__ = ["RunDir", "ProblemLog", "RESULTS_SCHEMA_VERSION", "PRESENTATION_KNOBS", "read_results"]
+__all__ = ["RunDir", "ProblemLog", "RESULTS_SCHEMA_VERSION", "PRESENTATION_KNOBS", "RESULT_NEUTRAL_KNOBS",
+           "read_results", "refuse_foreign_dir", "verify_problem_record"]
 
 CONFIG = "config.yaml"
 OVERRIDES = "overrides.yaml"
@@ -32,8 +44,14 @@ RESULTS_SCHEMA_VERSION = 1
 #: Top-level knobs that change what a run draws, not what it computes: a rerun may change
 #: them without being "another config" (resume and reuse ignore them; so does `objm report`).
 PRESENTATION_KNOBS = ("plots", "plot_problems", "plot_problem")
-#: Fields every problems.jsonl line has (DESIGN.md, "Configuration and CLI").
-PROBLEM_FIELDS = ("id", "source", "target", "source_labels", "target_labels", "assignment", "correct", "valid")
+#: Top-level knobs left out of the config hash that seals resume state: they change neither
+#: a problem nor its score (a shard's lines are the unsharded run's lines of those problems).
+RESULT_NEUTRAL_KNOBS = (*PRESENTATION_KNOBS, "shard")
+
+#: Records a log buffers before it writes them (a crash loses at most these, redone on resume).
+FLUSH_EVERY = 200
+#: … or after this many seconds, whichever comes first.
+FLUSH_SECONDS = 1.0
 
 log = logging.getLogger("objm.run")
 
@@ -61,40 +79,76 @@ def _without(config: Any, keys: Iterable[str]) -> Any:
     return {k: v for k, v in config.items() if k not in drop}
 
 
+def _disk_error(path: Path, exc: OSError, saved: int) -> OutputError:
+    """The one-line error of a failed write to a run directory's log (disk full, …)."""
+    why = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+    return OutputError(
+        f"cannot write {path}: {why}; nothing already saved is lost ({saved} line(s) written by this run are "
+        f"kept, and the records not yet flushed are redone by a rerun)",
+        hint="free space, then rerun the same command with the same hydra.run.dir to resume")
+
+
 class ProblemLog:
-    """Appends problem records to ``problems.jsonl``, flushing in batches.
+    """Appends records to a JSON-lines log (``problems.jsonl``…), flushing in batches.
 
     Each flush writes whole lines and fsyncs, so a crash loses at most the records of
-    the last second, which a resumed run recomputes.
+    the last second, which a resumed run recomputes. A write that fails (disk full) is
+    undone (the file is cut back to its last whole line) and raised as one
+    :class:`~objm.errors.OutputError`; the log then stops writing.
 
     Args:
         path: the ``problems.jsonl`` file.
-        flush_every: flush after this many records …
+        flush_every: flush after this many records (default :data:`FLUSH_EVERY`) …
         flush_seconds: … or this many seconds, whichever comes first.
+        sealed: ``(config_hash, config_knobs)``: seal each record (:func:`objm.resume.seal`).
     """
 
-    def __init__(self, path: Path, flush_every: int = 200, flush_seconds: float = 1.0) -> None:
+    def __init__(self, path: Path, flush_every: int | None = None, flush_seconds: float | None = None,
+                 sealed: tuple[str, dict[str, Any]] | None = None) -> None:
         self.path = path
         self._buffer: list[str] = []
-        self._flush_every = flush_every
-        self._flush_seconds = flush_seconds
+        self._flush_every = FLUSH_EVERY if flush_every is None else flush_every
+        self._flush_seconds = FLUSH_SECONDS if flush_seconds is None else flush_seconds
         self._last = time.monotonic()
+        self._sealed = sealed
+        self._broken = False
         self.written = 0
 
     def add(self, record: dict[str, Any]) -> None:
         """Queue one record (flushed soon)."""
+        if self._sealed is not None:
+            record = seal(record, *self._sealed)
         self._buffer.append(json.dumps(record, separators=(",", ":")))
         if len(self._buffer) >= self._flush_every or time.monotonic() - self._last >= self._flush_seconds:
             self.flush()
 
     def flush(self) -> None:
-        """Write queued records to disk."""
-        if not self._buffer:
+        """Write queued records to disk.
+
+        Raises:
+            OutputError: the write failed (e.g. ``ENOSPC``); what was flushed before stays.
+        """
+        if not self._buffer or self._broken:
             return
-        with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write("\n".join(self._buffer) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
+        data = ("\n".join(self._buffer) + "\n").encode("utf-8")
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+            try:
+                start = os.fstat(fd).st_size
+                try:
+                    objm_io.write_all(fd, data)
+                except OSError:
+                    try:  # leave no torn line behind
+                        os.ftruncate(fd, start)
+                    except OSError:
+                        pass
+                    raise
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            self._broken = True
+            self._buffer.clear()
+            raise _disk_error(self.path, exc, self.written) from exc
         self.written += len(self._buffer)
         self._buffer.clear()
         self._last = time.monotonic()
@@ -144,6 +198,7 @@ class RunDir:
         Raises:
             ConfigError: the directory holds a run with a different config.
         """
+        refuse_foreign_dir(self.path)
         cfg_path = self.path / CONFIG
         resumed = False
         if cfg_path.exists():
@@ -151,32 +206,63 @@ class RunDir:
                 old = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
             except (OSError, yaml.YAMLError):
                 old = None
-            if isinstance(old, dict):
-                ignore = tuple(ignore)
-                changes = _diff(_without(old, ignore), _without(config, ignore))
-                if changes:
-                    shown = "; ".join(changes[:3]) + (f"; … {len(changes) - 3} more" if len(changes) > 3 else "")
-                    raise ConfigError(
-                        f"the run directory {self.path} holds a run with a different config ({shown})",
-                        hint="choose a new hydra.run.dir=DIR, or delete that directory to start over",
-                    )
-                resumed = True
-        atomic_write_text(cfg_path, yaml.safe_dump(config, sort_keys=False))
-        atomic_write_text(self.path / OVERRIDES, yaml.safe_dump(list(overrides), sort_keys=False))
+            if not isinstance(old, dict):  # objm writes it atomically: this is not objm's file
+                raise ConfigError(f"the run directory {self.path} holds a {CONFIG} that is not an objm run's config",
+                                  hint="choose a new hydra.run.dir=DIR, or delete that directory to start over")
+            ignore = tuple(ignore)
+            changes = _diff(_without(old, ignore), _without(config, ignore))
+            if changes:
+                shown = "; ".join(changes[:3]) + (f"; … {len(changes) - 3} more" if len(changes) > 3 else "")
+                raise ConfigError(
+                    f"the run directory {self.path} holds a run with a different config ({shown})",
+                    hint="choose a new hydra.run.dir=DIR, or delete that directory to start over",
+                )
+            resumed = True
+        try:
+            atomic_write_text(cfg_path, yaml.safe_dump(config, sort_keys=False))
+            atomic_write_text(self.path / OVERRIDES, yaml.safe_dump(list(overrides), sort_keys=False))
+        except OSError as exc:
+            raise OutputError(f"cannot write {cfg_path}: {exc.strerror or exc}",
+                              hint="free space or choose another hydra.run.dir=DIR") from exc
         return resumed
 
-    def finished_problems(self) -> dict[str, dict[str, Any]]:
-        """Records already in ``problems.jsonl``, by problem id.
+    @staticmethod
+    def seal_for(config: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+        """``(config_hash, config_knobs)`` that tie this config's resume state to it (:mod:`objm.resume`)."""
+        return config_hash(config, RESULT_NEUTRAL_KNOBS), config_knobs(config, RESULT_NEUTRAL_KNOBS)
 
-        A truncated or corrupt line (a run killed mid-write) is dropped, and the file is
-        rewritten without it so later appends start on a clean line.
+    def lock(self, command: str | None = None) -> Any:
+        """Hold the directory for one run (a context manager; see :mod:`objm.runlock`).
+
+        Refuses, before anything is written, a non-empty folder that is not an objm run
+        directory and a directory another live run holds.
         """
-        return read_appended_records(self.problems_path, key=lambda r: str(r["id"]),
-                                     valid=lambda r: all(f in r for f in PROBLEM_FIELDS))
+        refuse_foreign_dir(self.path)
+        return run_dir_lock(self.path, command)
 
-    def problem_log(self) -> ProblemLog:
-        """An appender for new problem records."""
-        return ProblemLog(self.problems_path)
+    def finished_problems(self, config: dict[str, Any], ids: set[str] | None = None) -> dict[str, dict[str, Any]]:
+        """Verified records already in ``problems.jsonl``, by problem id.
+
+        A truncated line (a run killed mid-write) is dropped. A line is reused only if it
+        is sealed with this config's hash and its checksum holds, its id is one of ``ids``
+        (where the dataset numbers its problems) and its counts follow from its assignment
+        (:func:`verify_problem_record`). Other lines are dropped (the file is rewritten
+        without them) and their problems scored again; a warning says how many.
+
+        Args:
+            config: the resolved config of this run.
+            ids: the problem ids this config generates (None: not known without building).
+
+        Raises:
+            ConfigError: the file holds lines of another config (named in the message).
+        """
+        chash, knobs = self.seal_for(config)
+        return read_sealed_records(self.problems_path, key=lambda r: str(r["id"]), chash=chash, knobs=knobs,
+                                   verify=lambda r: verify_problem_record(r, ids), what="problem")
+
+    def problem_log(self, config: dict[str, Any]) -> ProblemLog:
+        """An appender for new problem records, sealed for ``config``."""
+        return ProblemLog(self.problems_path, sealed=self.seal_for(config))
 
     @property
     def failures_path(self) -> Path:
@@ -189,8 +275,19 @@ class RunDir:
         return ProblemLog(self.failures_path, flush_every=1)
 
     def write_results(self, results: dict[str, Any]) -> Path:
-        """Write ``results.json`` atomically; returns its path."""
-        atomic_write_json(self.results_path, results)
+        """Write ``results.json`` atomically; returns its path.
+
+        Raises:
+            OutputError: it cannot be written (disk full…); the old file, if any, is unchanged.
+        """
+        try:
+            atomic_write_json(self.results_path, results)
+        except OSError as exc:
+            why = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+            raise OutputError(
+                f"cannot write {self.results_path}: {why}; nothing scored is lost (every scored problem is in "
+                f"{self.problems_path.name}, and a rerun writes {RESULTS} without scoring them again)",
+                hint="free space, then rerun the same command with the same hydra.run.dir") from exc
         return self.results_path
 
     def reusable_results(self, config: dict[str, Any], *, ignore: Iterable[str] = ()) -> dict[str, Any] | None:
@@ -199,10 +296,11 @@ class RunDir:
         A finished job of a rerun sweep is reused only when every check passes, because a
         reused result is never looked at again: ``results.json`` parses and says
         ``status: complete`` with no failed problems, its metrics add up, ``config.yaml``
-        equals ``config`` (``ignore`` aside), and ``problems.jsonl`` holds exactly the
-        records the metrics were computed from. Anything else (a truncated or hand-edited
-        file, a run killed after writing problems) returns None, and the caller recomputes
-        the results from ``problems.jsonl``, rebuilding only problems not in it.
+        equals ``config`` (``ignore`` aside), its ``config_hash`` is this config's, and
+        ``problems.jsonl`` holds exactly the verified records the metrics were computed
+        from. Anything else (a truncated or hand-edited file, a run killed after writing
+        problems) returns None, and the caller recomputes the results from
+        ``problems.jsonl``, rebuilding only problems not in it.
 
         Args:
             config: the resolved config of the run about to start.
@@ -229,7 +327,14 @@ class RunDir:
         if (results.get("status") != "complete" or results.get("schema_version") != RESULTS_SCHEMA_VERSION
                 or results.get("failures") or not _metrics_add_up(metrics)):
             return None
-        records = self.finished_problems()
+        if results.get("config_hash") != self.seal_for(config)[0]:
+            log.warning("%s was not written by this config (config hash %s): recomputing it",
+                        self.results_path, results.get("config_hash"))
+            return None
+        try:
+            records = self.finished_problems(config)
+        except ConfigError:
+            return None  # a foreign problems.jsonl: the run proper refuses it
         if (len(records) != results["n_problems"]
                 or sum(int(r["correct"]) for r in records.values()) != metrics["correct"]
                 or sum(int(r["valid"]) for r in records.values()) != metrics["valid"]):
@@ -274,3 +379,27 @@ def read_results(path: str | os.PathLike) -> dict[str, Any]:
         raise DataError(f"{path} lacks metrics.accuracy/correct/valid or n_problems",
                         hint="rerun the command with the same hydra.run.dir to recompute it")
     return data
+
+
+def refuse_foreign_dir(path: str | os.PathLike) -> None:
+    """Refuse a non-empty folder that is not an objm run directory, before anything is written in it.
+
+    An objm run directory holds ``config.yaml`` (the resolved config; :meth:`RunDir.prepare`
+    then checks it is this run's). A folder without it may hold only what Hydra and objm
+    write before that (``.hydra/``, ``*.log``, the lock); anything else — a user's own
+    ``results.json`` — means it is someone else's folder, and objm will not overwrite it.
+
+    Raises:
+        ConfigError: naming the folder and what it holds (exit code 2).
+    """
+    path = Path(path)
+    if not path.is_dir() or (path / CONFIG).is_file():
+        return
+    foreign = sorted(p.name for p in path.iterdir()
+                     if not (p.name in (".hydra", LOCK) or p.name.startswith(".objm-")
+                             or (p.name.endswith(".log") and p.is_file())))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f", … {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ConfigError(f"hydra.run.dir={path} is a non-empty folder that is not an objm run directory "
+                          f"(it holds {shown}): objm will not write into it",
+                          hint="choose a new or empty directory with hydra.run.dir=DIR")

@@ -29,11 +29,25 @@ def show(
     if command not in COMMANDS:
         raise ConfigError(f"unknown command {command!r} for config show", hint=f"choose one of {', '.join(COMMANDS)}")
     cfg = compose(command, list(overrides or []), job_name=command)
+    _validate(cfg)
     try:
         text = OmegaConf.to_yaml(cfg, resolve=resolve)
     except Exception as exc:
         raise ConfigError(f"cannot resolve the config: {' '.join(str(exc).split())}") from exc
     out.print(text.rstrip(), highlight=False, markup=False)
+
+
+def _validate(cfg: object) -> None:
+    """Check the top-level knobs as the command itself would (``n_way=abc`` is an error, exit 2)."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from objm.errors import ConfigError
+    from objm.pipeline import validate_knobs
+
+    try:
+        validate_knobs(cfg)  # type: ignore[arg-type]
+    except OmegaConfBaseException as exc:  # an unresolvable interpolation in a knob
+        raise ConfigError(f"cannot resolve the config: {' '.join(str(exc).split())}") from exc
 
 
 @app.command("groups")
