@@ -152,9 +152,15 @@ def test_prompt_file_round_trips(tmp_path):
 def test_the_simple_label_to_descriptions_form_and_package_paths(tmp_path):
     apc = FilePrompts("pkg://objm_datasets/apc_descriptions.yaml")
     assert apc.prompts("crayola_24_ct") == ["A picture of a box of crayons",
-                                            "A picture of a yellow and green crayon box"]
+                                            "A picture of a yellow and green crayon box",
+                                            "A picture of a box of 24 Crayola crayons",
+                                            "A picture of a small yellow cardboard box of crayons",
+                                            "A picture of a box of coloured wax crayons"]
     shipped = create_plugin("prompts", "apc_descriptions", path="pkg://objm_datasets/apc_descriptions.yaml")
     assert shipped.prompts("crayola_24_ct") == apc.prompts("crayola_24_ct")
+    # max_descriptions keeps each label's first ones (the shipped config's CLIP+: 1).
+    first = FilePrompts("pkg://objm_datasets/apc_descriptions.yaml", max_descriptions=2)
+    assert first.prompts("crayola_24_ct") == apc.prompts("crayola_24_ct")[:2]
     plain = FilePrompts(str(_descriptions_file(tmp_path)), templates=["{}"])
     assert plain.prompts("teddy_bear") == ["brown plush bear"]
     with pytest.raises(ConfigError, match="no installed Python package 'no_such_pkg'"):

@@ -57,14 +57,21 @@ classes:
 # Masks below each scene folder: the ground-truth label image (pixel = 6 x object id), or per-object
 # masks with {object} in the pattern, e.g. masks/frame-{frame:06d}.{object}.mask.png.
 mask_pattern: segm/frame-{frame:06d}.segm.png
-# Per-object masks only: the largest pixel value that still counts as background.
+# Per-object masks only: the largest pixel value that still counts as background (one for every object).
 mask_threshold: 0
+# Per-object masks only: each object's own threshold file below the scene folder, as the APC toolbox
+# writes its predicted masks (runEval.m: mask = value / 65535 > the number in masks/<object>.thresh.txt),
+# e.g. masks/{object}.thresh.txt; replaces mask_threshold. null = mask_threshold for every object.
+threshold_pattern: null
 # An object is present in a frame with at least this many mask pixels (the toolbox's evaluation ignores < 200).
 min_area: 200
 # Crop padding: a fraction of the object box's longer side, added on every side.
 padding: 0.1
 # keep: leave the pixels around the object; or an RGB triple, e.g. [0, 0, 0], filling them.
 background: keep
+# Pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole);
+# false = objm's default (the paper is silent on crop geometry).
+square: false
 # easy: two views are close when their camera centres are at most this x the nearest-view spacing apart ...
 close_ratio: 1.5
 # ... and their optical axes at most this many degrees apart (on the shelf grid: its 22 neighbour pairs).

@@ -32,3 +32,6 @@ min_area: 64
 padding: 0.1
 # keep: leave the pixels around the object; or an RGB triple, e.g. [0, 0, 0], filling them.
 background: keep
+# Pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole);
+# false = objm's default (the paper is silent on crop geometry).
+square: false

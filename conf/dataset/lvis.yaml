@@ -12,6 +12,7 @@ n_way: ${n_way}  # labels per problem; each gives one source and one target crop
 n_problems: ${n_problems}  # problems per run (paper: 20000)
 padding: 0.1  # crop margin around the mask's box, a fraction of the box's longer side
 background: keep  # keep the pixels around the object, or an RGB fill such as [0, 0, 0]
+square: false  # pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole); false = objm's default, the paper is silent
 index_dir: null  # where the prepared index is kept; null = <root>/.objm-index, else the objm cache
 crop_cache: true  # keep cut-out crops in the objm cache so each image is decoded once per crop
 # The 40 graspable classes: exact LVIS v1 category names (a user list, or a YAML/text file path, replaces it;

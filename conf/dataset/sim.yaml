@@ -7,6 +7,7 @@ image_size: [320, 240]  # rendered image [width, height] in pixels
 catalogue: null  # a user catalogue YAML that extends the built-in one (format: robots/objm_robots/world/catalogue.yaml); null = built-in only
 padding: 0.1  # crop padding, a fraction of the object box's longer side
 background: keep  # crop pixels outside the object mask: keep, or an RGB fill such as [0, 0, 0]
+square: false  # pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole); false = objm's default, the paper is silent
 min_area: 64  # objects with fewer visible pixels are left out of that side of a problem
 cache: true  # keep rendered images in the on-disk cache ($OBJM_CACHE_DIR/sim/renders), so a rerun renders nothing
 camera_distance: 0.8  # camera distance from the table centre in metres

@@ -11,11 +11,28 @@
 # CLIP-SemFeat-K (all 39 labels as prompts) is a second sweep, reported with the first:
 #   objm run -m experiment=table1_apc dataset.root=DIR matcher=clip_semfeat matcher.labels=all
 #   objm report outputs/run-multirun/DATE1 outputs/run-multirun/DATE2
+#
+# The paper's choices are set here explicitly (FIDELITY in README.md), so that a changed default can
+# never change this preset silently. Only keys every option of their group has are set (a preset key
+# that the chosen plugin lacks would fail, e.g. a matcher option under `-m matcher=...`): the
+# matchers' own paper choices are their defaults in conf/matcher/*.yaml, pinned by
+# tests/test_fidelity_data.py.
 defaults:
   - override /dataset: apc
+  - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
+  - override /prompts: template  # CLIP-SemFeat's label prompts: "A picture of a {}" with each product name
 
 # All pairs: the apc dataset yields min(n_problems, number of candidate pairs) problems.
 n_problems: 1000000000
+dataset:
+  mask_pattern: segm/frame-{frame:06d}.segm.png  # the ground-truth segmentation (pixel = 6 x object id)
+  threshold_pattern: null  # (per-object predicted masks only)
+  min_area: 200  # an object is in a frame with >= 200 mask pixels (the toolbox's evaluation rule)
+  padding: 0.1  # crop: the mask's box + 10 % of its longer side (paper silent; objm's choice)
+  background: keep  # the crop keeps the pixels around the object (the whole crop is the image)
+  square: false  # crop geometry: the box as is, then the model's resize + centre crop (paper silent)
+prompts:
+  clean_labels: false  # the product names as written, "crayola_24_ct" (Table II: "exact same wording")
 
 hydra:
   sweeper:

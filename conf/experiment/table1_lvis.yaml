@@ -11,11 +11,22 @@
 # On a cluster, split each benchmark into shards (objm report merges them exactly):
 #   … hydra/launcher=slurm shard=0/4,1/4,2/4,3/4
 #   objm report outputs/run-multirun/DATE
+#
+# The paper's choices are set here explicitly (FIDELITY in README.md), so that a changed default can
+# never change this preset silently; only keys every option of their group has (the matchers' own
+# paper choices are their defaults in conf/matcher/*.yaml, pinned by tests/test_fidelity_data.py).
 defaults:
   - override /dataset: lvis
+  - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
+  - override /prompts: template  # the paper's LVIS prompts: "A picture of a {}"
 
 n_problems: 20000
 n_way: 8
+# The LVIS rules and crop geometry (min_area 1024 = 32^2, padding 0.1, background keep, square false)
+# are conf/dataset/lvis.yaml's defaults, pinned by tests/test_fidelity_data.py: no dataset keys here,
+# so that the sweep also runs on another dataset (dataset=… on the command line).
+prompts:
+  clean_labels: true  # LVIS names as words: "bow_(weapon)" -> "bow" (paper silent; objm's choice)
 
 hydra:
   sweeper:

@@ -5,6 +5,18 @@
 # Each job prints its matching accuracy beside the paper's and its rearrangement success;
 # the sweep ends with Table III, one row per matcher. The current scenes keep the paper's
 # "occasional occlusion, no dense clutter" through scene.occlusion (rearrange.yaml's default).
+#
+# The paper's choices are set explicitly (FIDELITY in README.md); only keys every option of their
+# group has (the segmenters all crop with padding/background; the matchers' own paper choices are
+# their defaults in conf/matcher/*.yaml, pinned by tests/test_fidelity_data.py).
+defaults:
+  - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
+  - override /prompts: template  # "A picture of a {}" with each object's name
+prompts:
+  clean_labels: true  # catalogue names as words (paper silent; objm's choice)
+segmenter:
+  padding: 0.1  # crop: the mask's box + 10 % of its longer side (paper silent; objm's choice)
+  background: keep  # the crop keeps the pixels around the object
 scene:
   n_objects: [2, 10]
   rearrangements_per_goal: 3

@@ -19,6 +19,8 @@ side (so that list positions carry no hint).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import math
 import os
@@ -84,11 +86,16 @@ class ApcDataset:
             other objects out of the crops and of the pair rules.
         mask_pattern: mask files below a scene folder: the ground-truth label image
             (default) or per-object masks with ``{object}`` in the pattern.
-        mask_threshold: per-object masks: the largest pixel value that is background.
+        mask_threshold: per-object masks: the largest pixel value that is background
+            (one threshold for every object; unused with ``threshold_pattern``).
+        threshold_pattern: per-object masks: each object's own threshold file below the
+            scene folder, as the toolbox writes them (``masks/{object}.thresh.txt``: one
+            confidence in 0..1; object = value / 65535 > it); None = ``mask_threshold``.
         min_area: an object is present in a frame with at least this many mask pixels
             (200: the toolbox's evaluation ignores smaller segments).
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
+        square: pad the crop box to a square (see :func:`objm.cropping.crop_from_mask`).
         close_ratio: easy views: centre distance at most this × the nearest-view spacing.
         close_max_angle: easy views: optical axes at most this many degrees apart.
         opposite_views: medium: the number of most-distant disjoint view pairs per scene.
@@ -112,6 +119,8 @@ class ApcDataset:
         min_area: int = 200,
         padding: float = _DEFAULT_PADDING,
         background: str | Sequence[int] = "keep",
+        square: bool = False,
+        threshold_pattern: str | None = None,
         close_ratio: float = 1.5,
         close_max_angle: float = 25.0,
         opposite_views: int = 2,
@@ -125,7 +134,14 @@ class ApcDataset:
         self.classes: list[str] = self._check_classes(classes)
         if "{frame" not in str(mask_pattern):
             raise ConfigError(f"mask_pattern={mask_pattern!r} must contain {{frame}} (e.g. {DEFAULT_MASK_PATTERN!r})")
-        check_crop_options(padding=padding, background=background, min_area=min_area)
+        check_crop_options(padding=padding, background=background, min_area=min_area, square=square)
+        if threshold_pattern in ("", None):
+            threshold_pattern = None
+        elif "{object" not in str(threshold_pattern) or "{object" not in str(mask_pattern):
+            raise ConfigError(f"threshold_pattern={threshold_pattern!r} needs {{object}} in it and per-object masks "
+                              f"(mask_pattern with {{object}}, now {mask_pattern!r})",
+                              hint="e.g. mask_pattern='masks/frame-{frame:06d}.{object}.mask.png' "
+                                   "threshold_pattern='masks/{object}.thresh.txt'")
         _check_number("close_ratio", close_ratio, 1.0, None, "e.g. 1.5")
         _check_number("close_max_angle", close_max_angle, 0.0, 180.0, "degrees, e.g. 25")
         _check_number("mask_threshold", mask_threshold, None, None, "a pixel value, e.g. 0")
@@ -134,9 +150,13 @@ class ApcDataset:
         self.root = Path(root).expanduser() if root not in (None, "") else default_root()
         self.difficulty = difficulty
         self.mask_pattern, self.mask_threshold = str(mask_pattern), float(mask_threshold)
-        self.min_area, self.padding = min_area, float(padding)
+        self.threshold_pattern = None if threshold_pattern is None else str(threshold_pattern)
+        self.min_area, self.padding, self.square = min_area, float(padding), bool(square)
         self.background = background if background == "keep" else [int(v) for v in background]
-        self._tag = crop_tag(self.padding, self.background, _DEFAULT_PADDING)
+        self._tag = crop_tag(self.padding, self.background, _DEFAULT_PADDING) + ("|square" if self.square else "")
+        if self.mask_pattern != DEFAULT_MASK_PATTERN:  # other masks (e.g. predicted ones) are other crops
+            source = json.dumps([self.mask_pattern, self.mask_threshold, self.threshold_pattern])
+            self._tag += f"|masks={hashlib.sha256(source.encode()).hexdigest()[:8]}"
 
         if not self.root.is_dir():
             raise DataError(f"APC data root {self.root} does not exist", hint=_fetch_hint(self.root))
@@ -145,7 +165,8 @@ class ApcDataset:
             raise DataError(f"no APC 'Shelf & Tote' scenes (folders with a cam.info.txt) under {self.root}",
                             hint=_fetch_hint(self.root))
         self.scenes: dict[str, ApcScene] = {s.id: s for s in scenes}
-        index = visibility_index(scenes, self.mask_pattern, self.mask_threshold, cache=bool(cache))
+        index = visibility_index(scenes, self.mask_pattern, self.mask_threshold, cache=bool(cache),
+                                 threshold_pattern=self.threshold_pattern)
         self._unreadable = sum(v is None for frames in index.values() for v in frames.values())
         self._visible = visible_sets(scenes, index, min_area)
         self.candidates: list[Candidate] = candidates(
@@ -286,7 +307,7 @@ class ApcDataset:
     def _crops(self, scene: ApcScene, frame: int, rng: np.random.Generator | None) -> list[Crop]:
         color = scene.path / COLOR_PATTERN.format(frame=frame)
         image = read_rgb(color)
-        masks = object_masks(scene, frame, self.mask_pattern, self.mask_threshold)
+        masks = object_masks(scene, frame, self.mask_pattern, self.mask_threshold, self.threshold_pattern)
         crops = []
         for obj, mask in masks.items():
             if mask.shape != image.shape[:2]:
@@ -297,7 +318,8 @@ class ApcDataset:
                 continue  # occluded or out of view in this frame
             crops.append(crop_from_mask(image, mask, key=f"apc:{scene.id}/frame-{frame:06d}/{obj}{self._tag}",
                                         label=obj, instance=obj, padding=self.padding,
-                                        background=self.background, min_area=self.min_area))
+                                        background=self.background, min_area=self.min_area,
+                                        square=self.square))
         if rng is None:  # file order (classification: no position to hide)
             return crops
         return [crops[k] for k in rng.permutation(len(crops))]
@@ -306,7 +328,7 @@ class ApcDataset:
     @classmethod
     def fetch(cls, root: str | os.PathLike | None = None, *, url: str = BENCHMARK_URL, sha256: str | None = None,
               md5: str | None = None, expected_size: int | None = None, progress: bool = True,
-              keep_archive: bool = False) -> dict[str, Any]:
+              keep_archive: bool = False, max_extract_bytes: int | str | None = None) -> dict[str, Any]:
         """Download and extract the published benchmark archive into ``root`` (``objm data fetch apc``).
 
         Rerunning resumes an interrupted download; a complete archive is not fetched again
@@ -316,26 +338,31 @@ class ApcDataset:
             root: where the data goes (``None`` = :func:`default_root`); then use
                 ``dataset.root=ROOT``.
             url: the archive (a mirror may be given).
-            sha256: expected SHA-256 of the archive, if known.
-            md5: expected MD5 of the archive, if known.
+            sha256: expected SHA-256 of the archive (64 hex digits, as text), if known.
+            md5: expected MD5 of the archive (32 hex digits), if known.
             expected_size: expected size in bytes, if known.
             progress: show a progress bar.
             keep_archive: keep the ``.zip`` after extracting it.
+            max_extract_bytes: cap on the archive's uncompressed size (e.g. ``"200GiB"``);
+                None: ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.archive.max_extract_bytes`).
 
         Returns:
             A summary: ``scenes``, ``shelf_scenes``, ``tote_scenes`` found under ``root``.
 
         Raises:
+            ConfigError: a malformed checksum, size or cap (before anything is downloaded).
             DataError: the download fails, or the archive holds no APC scenes.
         """
-        from objm.download import download_file, extract_zip
+        from objm.download import download_file, extract_zip, validate_fetch_options
 
+        checks = validate_fetch_options({"sha256": sha256, "md5": md5, "expected_size": expected_size,
+                                         "max_extract_bytes": max_extract_bytes})
         root = Path(root).expanduser() if root not in (None, "") else default_root()
         root.mkdir(parents=True, exist_ok=True)
         name = Path(urlparse(url).path).name or "benchmark.zip"
-        archive = download_file(url, root / name, sha256=sha256, md5=md5, expected_size=expected_size,
-                                progress=progress)
-        extract_zip(archive, root)
+        archive = download_file(url, root / name, sha256=checks["sha256"], md5=checks["md5"],
+                                expected_size=checks["expected_size"], progress=progress)
+        extract_zip(archive, root, max_bytes=checks["max_extract_bytes"])
         if not keep_archive:
             Path(archive).unlink(missing_ok=True)
         scenes = find_scenes(root)

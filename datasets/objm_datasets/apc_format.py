@@ -45,10 +45,16 @@ Estimation in the Amazon Picking Challenge", ICRA 2017):
   ``double(segm)./6 == objId``). That list is the 39 names in alphabetical order:
   the APC 2016 loaders of K. Wada (``APC2016DatasetBase.label_names``, with the note
   "54/6 = 9 (dasani_water_bottle)") use that order and decode the same way.
-- Per-object masks ``masks/frame-NNNNNN.<object>.mask.png`` (16-bit, 0 or 65535)
-  appear in the toolbox only as segmentation *outputs* (``getObjectMasks.m``; a
-  commented-out branch of ``runEval.m`` writes them from ``segm``): they can be used
-  with ``mask_pattern="masks/frame-{frame:06d}.{object}.mask.png"``.
+- Per-object masks ``masks/frame-NNNNNN.<object>.mask.png`` appear in the toolbox
+  only as segmentation *outputs*: 16-bit confidence maps (``value / 65535`` in 0..1),
+  each object with its own threshold in ``masks/<object>.thresh.txt`` (one number,
+  read with ``dlmread``). ``runEval.m`` scores the predicted mask
+  ``double(mask)./65535 > dlmread('<object>.thresh.txt')`` per object; a
+  commented-out branch of it writes ground-truth masks as 0/65535 from ``segm``.
+  Use them with ``mask_pattern="masks/frame-{frame:06d}.{object}.mask.png"`` and
+  either one raw threshold for every object (``threshold``: the largest stored value
+  that is background) or, as the toolbox does, each object's own
+  (``threshold_pattern="masks/{object}.thresh.txt"``: object = value / dtype max > t).
 
 Assumptions (not stated by the sources): several instances of one object in a scene
 share one label, so they form one crop; a ``segm`` value that is no listed object of
@@ -60,6 +66,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -75,7 +82,7 @@ from objm_datasets._files import ImageFileError, did_you_mean, read_raw
 __all__ = [
     "APC_OBJECTS", "SEGM_SCALE", "DEFAULT_MASK_PATTERN", "COLOR_PATTERN", "DEPTH_PATTERN", "ENVIRONMENTS",
     "CamInfo", "ApcScene", "parse_cam_info", "find_scenes", "decode_depth", "encode_depth", "read_depth",
-    "mask_path", "object_masks", "visibility_index",
+    "mask_path", "object_masks", "visibility_index", "THRESHOLD_PATTERN", "read_threshold",
 ]
 
 log = logging.getLogger("objm.datasets.apc")
@@ -99,6 +106,8 @@ SEGM_SCALE = 6
 DEFAULT_MASK_PATTERN = "segm/frame-{frame:06d}.segm.png"
 COLOR_PATTERN = "frame-{frame:06d}.color.png"
 DEPTH_PATTERN = "frame-{frame:06d}.depth.png"
+#: Where the toolbox keeps each object's segmentation threshold (``runEval.m``), below the scene.
+THRESHOLD_PATTERN = "masks/{object}.thresh.txt"
 ENVIRONMENTS = ("shelf", "tote")
 LOCATIONS = ("office", "warehouse")
 #: Bump when the visibility index's content changes (its on-disk cache is then rebuilt).
@@ -323,8 +332,52 @@ def mask_path(scene: ApcScene, frame: int, pattern: str, obj: str | None = None)
     return scene.path / pattern.format(frame=frame, object=obj or "")
 
 
+_THRESHOLDS: dict[tuple[str, int, int], float] = {}
+
+
+def read_threshold(path: str | os.PathLike) -> float:
+    """One object's segmentation threshold, a ``<object>.thresh.txt`` as the toolbox writes it.
+
+    The file holds one number (``dlmread`` reads its first value), the confidence in
+    0..1 above which a pixel of the object's 16-bit mask (``value / 65535``) is the object.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The threshold.
+
+    Raises:
+        ImageFileError: the file is missing, or its first value is not a finite number.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        if key in _THRESHOLDS:
+            return _THRESHOLDS[key]
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise ImageFileError(f"missing or unreadable threshold file {path}: {exc.strerror or exc}", path) from None
+    first = text.replace(",", " ").split()[:1]
+    try:
+        value = float(first[0]) if first else math.nan
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise ImageFileError(f"threshold file {path} must hold one number (a confidence in 0..1), "
+                             f"got {text.strip()[:40]!r}", path)
+    _THRESHOLDS[key] = value
+    return value
+
+
+def _unit_scale(values: np.ndarray) -> float:
+    """The value of full confidence in a stored mask: its integer type's maximum (65535 for 16-bit)."""
+    return float(np.iinfo(values.dtype).max) if np.issubdtype(values.dtype, np.integer) else 1.0
+
+
 def object_masks(scene: ApcScene, frame: int, pattern: str = DEFAULT_MASK_PATTERN,
-                 threshold: float = 0) -> dict[str, np.ndarray]:
+                 threshold: float = 0, threshold_pattern: str | None = None) -> dict[str, np.ndarray]:
     """The mask of every listed object of the scene in one frame.
 
     Args:
@@ -334,12 +387,16 @@ def object_masks(scene: ApcScene, frame: int, pattern: str = DEFAULT_MASK_PATTER
             (``{frame}`` only; pixel = 6 × object id) or one file per object
             (``{frame}`` and ``{object}``; pixel > ``threshold`` = object).
         threshold: for per-object masks, the largest value that is background.
+        threshold_pattern: for per-object masks, each object's own threshold file below
+            the scene folder (``{object}`` in it, e.g. :data:`THRESHOLD_PATTERN`); a pixel
+            is the object where ``value / dtype max > t`` (``runEval.m``). Replaces
+            ``threshold``; None = ``threshold`` for every object.
 
     Returns:
         object name → H×W bool mask (possibly empty), for each of ``scene.objects``.
 
     Raises:
-        ImageFileError: a mask file is missing or unreadable.
+        ImageFileError: a mask or threshold file is missing or unreadable.
     """
     if "{object" not in pattern:
         path = mask_path(scene, frame, pattern)
@@ -350,14 +407,22 @@ def object_masks(scene: ApcScene, frame: int, pattern: str = DEFAULT_MASK_PATTER
     masks = {}
     for o in scene.objects:
         m = read_raw(mask_path(scene, frame, pattern, o))
-        masks[o] = (m.max(axis=2) if m.ndim == 3 else m) > threshold
+        m = m.max(axis=2) if m.ndim == 3 else m
+        if threshold_pattern is None:
+            masks[o] = m > threshold
+        else:
+            t = read_threshold(scene.path / threshold_pattern.format(object=o))
+            masks[o] = m.astype(np.float64) / _unit_scale(m) > t
     return masks
 
 
-def _mask_files(scene: ApcScene, frame: int, pattern: str) -> list[Path]:
+def _mask_files(scene: ApcScene, frame: int, pattern: str, threshold_pattern: str | None = None) -> list[Path]:
     if "{object" not in pattern:
         return [mask_path(scene, frame, pattern)]
-    return [mask_path(scene, frame, pattern, o) for o in scene.objects]
+    files = [mask_path(scene, frame, pattern, o) for o in scene.objects]
+    if threshold_pattern is not None:
+        files += [scene.path / threshold_pattern.format(object=o) for o in scene.objects]
+    return files
 
 
 def _signature(path: Path) -> list[int] | None:
@@ -369,7 +434,8 @@ def _signature(path: Path) -> list[int] | None:
 
 
 def visibility_index(scenes: list[ApcScene], pattern: str = DEFAULT_MASK_PATTERN, threshold: float = 0,
-                     *, cache: bool = True) -> dict[str, dict[int, dict[str, int] | None]]:
+                     *, cache: bool = True, threshold_pattern: str | None = None
+                     ) -> dict[str, dict[int, dict[str, int] | None]]:
     """How many pixels of each object each frame shows (read once, then cached on disk).
 
     Deciding which views share a visible object needs every mask; reading ~7,000
@@ -381,13 +447,15 @@ def visibility_index(scenes: list[ApcScene], pattern: str = DEFAULT_MASK_PATTERN
         pattern: mask file pattern (see :func:`object_masks`).
         threshold: per-object mask threshold.
         cache: read and write the on-disk cache.
+        threshold_pattern: per-object threshold files (see :func:`object_masks`); their
+            sizes and modification times are part of the cache key.
 
     Returns:
         scene id → frame → object → pixel count; ``None`` for a frame whose mask is
         missing or unreadable (a problem using it then fails, naming the file).
     """
-    files = {(s.id, f): _mask_files(s, f, pattern) for s in scenes for f in s.frames}
-    key_data = [INDEX_VERSION, pattern, threshold,
+    files = {(s.id, f): _mask_files(s, f, pattern, threshold_pattern) for s in scenes for f in s.frames}
+    key_data = [INDEX_VERSION, pattern, threshold, threshold_pattern,
                 [[s.id, str(s.path.resolve()), list(s.objects), list(s.frames),
                   [_signature(p) for f in s.frames for p in files[(s.id, f)]]] for s in scenes]]
     key = hashlib.sha256(json.dumps(key_data).encode()).hexdigest()
@@ -403,7 +471,7 @@ def visibility_index(scenes: list[ApcScene], pattern: str = DEFAULT_MASK_PATTERN
         index[s.id] = {}
         for f in s.frames:
             try:
-                masks = object_masks(s, f, pattern, threshold)
+                masks = object_masks(s, f, pattern, threshold, threshold_pattern)
             except ImageFileError:
                 index[s.id][f] = None
                 continue

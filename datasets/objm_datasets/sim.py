@@ -110,6 +110,7 @@ class SimDataset:
         catalogue: path of a user catalogue YAML that extends the built-in one, or ``None``.
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
+        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
         min_area: objects with fewer visible pixels are left out of that side.
         cache: read and write rendered images in the on-disk cache.
         camera_distance: camera distance from the table centre (metres).
@@ -130,6 +131,7 @@ class SimDataset:
         catalogue: str | os.PathLike | None = None,
         padding: float = 0.1,
         background: str | Sequence[int] = "keep",
+        square: bool = False,
         min_area: int = 64,
         cache: bool = True,
         camera_distance: float = 0.8,
@@ -171,7 +173,8 @@ class SimDataset:
                                  ("fov", fov, 1.0), ("view_change", view_change, 0.0)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < low:
                 raise ConfigError(f"{name}={value!r} must be a number >= {low:g}")
-        check_crop_options(padding=padding, background=background, min_area=min_area)
+        check_crop_options(padding=padding, background=background, min_area=min_area, square=square)
+        self.square = bool(square)
         self.n_way, self.n_problems = n_way, n_problems
         self.image_size = (size[0], size[1])
         self.padding, self.min_area = float(padding), min_area
@@ -376,7 +379,7 @@ class SimDataset:
         key = render_key(self.catalogue, self.world.table, side.scene, side.camera, side.appearance)
         instances = side.scene.instances
         labels = [self.catalogue.instance(i).label for i in instances]
-        cached = self._cache.load(key) if self.cache else None
+        cached = self._cache.load(key, names=("rgb", "depth", "seg")) if self.cache else None
         if cached is not None and cached["rgb"].shape[:2] == (side.camera.height, side.camera.width):
             self.cache_hits += 1
             STATS.cache_hits += 1
@@ -397,7 +400,8 @@ class SimDataset:
 
     def _crops(self, view: SimView) -> list[Crop]:
         # Crop parameters are part of the key: another padding or fill is another crop.
-        tag = hashlib.sha256(f"{view.key}|{self.padding}|{self.background}".encode()).hexdigest()[:16]
+        tag = hashlib.sha256(f"{view.key}|{self.padding}|{self.background}{'|square' if self.square else ''}"
+                             .encode()).hexdigest()[:16]
         crops = []
         for j, (iid, label) in enumerate(zip(view.instances, view.labels)):
             mask = view.seg == j
@@ -413,6 +417,7 @@ class SimDataset:
                     padding=self.padding,
                     background=self.background,
                     min_area=self.min_area,
+                    square=self.square,
                 )
             )
         return crops

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from objm.errors import ConfigError, DataError
+from objm.yaml_strict import load_yaml_text
 from objm_plugins.prompts.template import _check_template, clean_label
 
 __all__ = ["FilePrompts", "PromptFile", "LabelEntry", "read_prompt_file", "parse_prompt_data",
@@ -297,12 +298,13 @@ def read_prompt_file(path: str | os.PathLike) -> PromptFile:
     except (OSError, UnicodeDecodeError) as exc:
         raise DataError(f"cannot read prompt file {file}: {exc}") from None
     try:
-        data = yaml.safe_load(text)
+        yaml.safe_load(text)  # syntax errors first, reported with their line
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
         detail = getattr(exc, "problem", None) or exc
         raise DataError(f"prompt file {file} is not valid YAML{where}: {detail}") from None
+    data = load_yaml_text(text, f"prompt file {file}")  # a duplicate key is an error, never "last one wins"
     return parse_prompt_data(data, file)
 
 
@@ -340,16 +342,22 @@ class FilePrompts:
         missing: a label the file has no entry for: ``error``, or ``label`` (its cleaned
             name in the templates).
         clean_labels: clean label names that stand in for a missing entry.
+        max_descriptions: use only each label's first this many descriptions (e.g. 1: the
+            APC file's CLIP+ description); None = all.
 
     Raises:
         DataError: the file is missing or malformed.
-        ConfigError: invalid templates or ``missing``.
+        ConfigError: invalid templates, ``missing`` or ``max_descriptions``.
     """
 
     def __init__(self, path: str | None = None, templates: Sequence[str] | None = None, missing: str = "error",
-                 clean_labels: bool = True) -> None:
+                 clean_labels: bool = True, max_descriptions: int | None = None) -> None:
         if missing not in MISSING_CHOICES:
             raise ConfigError(f"prompts.missing must be one of {', '.join(MISSING_CHOICES)}, got {missing!r}")
+        if max_descriptions is not None and (isinstance(max_descriptions, bool) or not isinstance(max_descriptions, int)
+                                             or max_descriptions < 1):
+            raise ConfigError(f"prompts.max_descriptions={max_descriptions!r} must be an integer >= 1, or null for all")
+        self.max_descriptions = max_descriptions
         self.missing, self.clean_labels = missing, bool(clean_labels)
         self.override = check_templates(templates, "prompts.templates") if templates is not None else None
         self.path = None if path in (None, "") else resolve_path(path)
@@ -395,7 +403,7 @@ class FilePrompts:
         entry = self._entry(label)
         if entry is None:
             return [clean_label(label) if self.clean_labels else str(label)]
-        return list(entry.descriptions)
+        return list(entry.descriptions)[:self.max_descriptions]
 
     def templates_for(self, label: str) -> list[str]:
         """The templates the label's descriptions go into."""

@@ -111,6 +111,27 @@ def _row_base(run: MergedRun) -> tuple[str, str | None]:
     return name + suffix, paper_model(name, labels)
 
 
+def available_metrics(runs: list[MergedRun]) -> list[str]:
+    """The numeric metric names any of ``runs`` records (``results.json``'s ``metrics``), sorted."""
+    return sorted({k for run in runs for k, v in run.metrics.items()
+                   if isinstance(v, (int, float)) and not isinstance(v, bool)})
+
+
+def check_metrics(runs: list[MergedRun], wanted: list[str] | None) -> None:
+    """Refuse a ``--metric`` that none of the runs records (a column of n/a is no report).
+
+    Raises:
+        ConfigError: one line naming the unknown metric(s) and listing the valid ones.
+    """
+    from objm.errors import ConfigError
+
+    valid = available_metrics(runs)
+    unknown = [m for m in dict.fromkeys(wanted or []) if m not in valid]
+    if unknown:
+        raise ConfigError(f"--metric {', '.join(unknown)}: no run here records "
+                          f"{'it' if len(unknown) == 1 else 'them'}; valid metrics: {', '.join(valid) or '(none)'}")
+
+
 def _metrics(run: MergedRun, wanted: list[str] | None) -> list[str]:
     if wanted:
         return wanted
@@ -172,7 +193,11 @@ def build_table(runs: list[MergedRun], *, metrics: list[str] | None = None, skip
 
     Returns:
         The :class:`ReportTable`.
+
+    Raises:
+        ConfigError: a wanted metric is recorded by none of the runs (lists the valid ones).
     """
+    check_metrics(runs, metrics)
     notes = list(notes or [])
     placed: list[tuple[MergedRun, str, str | None, Column]] = []
     for run in runs:
@@ -338,7 +363,7 @@ def to_rich(table: ReportTable, title: str = "objm report") -> Any:
             if cell.paper is not None:
                 text.append(f" ({cell.paper.percent:.1f})", style="dim")
             texts.append(text)
-        out.add_row(row, *texts)
+        out.add_row(Text(row), *texts)  # Text: a row's "[key=value]" is no rich markup tag
     out.caption = " ".join(_legend(table))
     return out
 
