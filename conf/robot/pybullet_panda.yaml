@@ -24,3 +24,4 @@ video_every: 48  # physics steps between video frames (48 = 5 frames per simulat
 grasp: antipodal  # antipodal: top-down grasps from depth and the object's mask (no learning); ggcnn: GG-CNN
 ggcnn_weights: null  # grasp=ggcnn: path of a GG-CNN state dict (.pt, .pth or .safetensors), e.g. the authors' ggcnn_epoch_23_cornell_statedict.pt
 device: ${device}  # where GG-CNN runs (auto, cpu, cuda, cuda:N, mps); the simulation itself runs on the CPU
+move_time_limit: 30.0  # longest arm move (simulated seconds); a longer move, or one to a non-finite or unreachable target, fails and the episode records it

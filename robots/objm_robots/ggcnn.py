@@ -11,7 +11,9 @@ of your own, as ``robot.ggcnn_weights=PATH`` (``.pt``/``.pth`` through
 
 :class:`GGCNNGrasper` keeps the object's mask from the segmenter: the best-quality pixel
 *on the object* becomes the grasp centre, and the height comes from depth as for the
-antipodal grasp (GG-CNN predicts none).
+antipodal grasp (GG-CNN predicts none). Only pixels where all four maps are finite
+are candidates: a network that outputs NaN or infinity (a damaged checkpoint) gives no
+grasp, which the episode records as a failed grasp, never a non-finite arm target.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from objm.checkpoints import UnreadableCheckpointError, load_state_dict as read_state_dict
+from objm.checkpoints import CheckpointMismatchError, UnreadableCheckpointError, load_into
+from objm.checkpoints import load_state_dict as read_state_dict
 from objm.errors import ConfigError
 from objm_robots.grasping import FINGER_TIP_BELOW, Grasp, mask_points, principal_axes
 from objm_robots.panda.gripper import MAX_WIDTH
@@ -94,8 +97,12 @@ class GGCNNGrasper:
         pad_depth: how far below the object's top the pads' centre may go (metres).
         clearance: least gap between the finger tips and the table (metres).
 
+    Attributes:
+        failure: why the last call gave no grasp (None after one that gave a grasp).
+
     Raises:
-        ConfigError: the weights are missing or do not fit the network (exit code 2).
+        ConfigError: the weights are missing or do not fit the network (exit code 2; a
+            tensor of another shape is named with both shapes).
     """
 
     def __init__(self, weights: str | Path, device: str = "cpu", margin: float = 0.01, pad_depth: float = 0.035,
@@ -105,11 +112,12 @@ class GGCNNGrasper:
         from objm.devices import resolve_device
 
         state = load_state_dict(weights)
-        net = build_ggcnn()
-        missing, unexpected = net.load_state_dict(state, strict=False)
-        if missing or unexpected:
-            raise ConfigError(f"robot.ggcnn_weights: {weights} is not a GG-CNN state dict (missing "
-                              f"{sorted(missing)[:4]}, unexpected {sorted(unexpected)[:4]})", hint=_HOW)
+        try:
+            net = load_into(build_ggcnn(), state, context=f"robot.ggcnn_weights: {Path(weights).expanduser()} "
+                                                          "is not a GG-CNN state dict")
+        except CheckpointMismatchError as exc:
+            raise ConfigError(exc.message, hint=_HOW) from None
+        self.failure: str | None = None
         self.device = resolve_device(device)
         self.net = net.to(self.device).eval()
         self.margin, self.pad_depth, self.clearance = float(margin), float(pad_depth), float(clearance)
@@ -128,9 +136,16 @@ class GGCNNGrasper:
         return gaussian_filter(q, 2.0), gaussian_filter(angle, 2.0), gaussian_filter(width * 150.0, 1.0)
 
     def __call__(self, depth: np.ndarray, mask: np.ndarray, camera: Any, table_z: float) -> Grasp | None:
-        """The grasp on the object under ``mask`` (same call as :func:`~objm_robots.grasping.antipodal_grasp`)."""
+        """The grasp on the object under ``mask`` (same call as :func:`~objm_robots.grasping.antipodal_grasp`).
+
+        Returns:
+            The :class:`~objm_robots.grasping.Grasp`, or ``None`` (with :attr:`failure` set)
+            when the mask is too small or no pixel on it has finite predictions.
+        """
+        self.failure = None
         v, u = np.nonzero(mask)
         if len(u) < 5:
+            self.failure = "the object's mask holds too few pixels for GG-CNN"
             return None
         cu, cv = int(round(u.mean())), int(round(v.mean()))
         h, w = depth.shape
@@ -143,7 +158,11 @@ class GGCNNGrasper:
         crop[dy:dy + ys.stop - ys.start, dx:dx + xs.stop - xs.start] = depth[ys, xs]
         m_crop[dy:dy + ys.stop - ys.start, dx:dx + xs.stop - xs.start] = mask[ys, xs]
         q, angle, width_px = self.predict(crop)
-        q = np.where(m_crop, q, -np.inf)
+        usable = m_crop & np.isfinite(q) & np.isfinite(angle) & np.isfinite(width_px)
+        if not usable.any():
+            self.failure = "GG-CNN's output is not finite on the object (NaN or infinite quality, angle or width)"
+            return None
+        q = np.where(usable, q, -np.inf)
         bv, bu = np.unravel_index(int(np.argmax(q)), q.shape)
         pu, pv = bu + top_left[0], bv + top_left[1]
         d = float(depth[pv, pu])
@@ -156,10 +175,17 @@ class GGCNNGrasper:
         width = float(math.hypot(x1 - x0, y1 - y0))
         centre = camera.pixel_to_world(pu, pv, d)
         pts = mask_points(depth, mask, camera)
+        if len(pts) < 5:
+            self.failure = "the object's mask holds too few valid depth pixels for GG-CNN"
+            return None
         top = float(np.percentile(pts[:, 2], 95))
         height = top - table_z
         z = max(top - min(max(0.5 * height, 0.01), self.pad_depth), table_z + FINGER_TIP_BELOW + self.clearance)
         major, elongation = principal_axes(pts[:, :2])
-        return Grasp(position=(float(centre[0]), float(centre[1]), float(z)),
-                     yaw=math.atan2(y1 - y0, x1 - x0), opening=min(MAX_WIDTH, width + 2 * self.margin),
-                     width=width, height=height, elongation=elongation, axis_yaw=major)
+        grasp = Grasp(position=(float(centre[0]), float(centre[1]), float(z)),
+                      yaw=math.atan2(y1 - y0, x1 - x0), opening=min(MAX_WIDTH, width + 2 * self.margin),
+                      width=width, height=height, elongation=elongation, axis_yaw=major)
+        if not grasp.finite():
+            self.failure = "GG-CNN's grasp is not finite (the depth under it is invalid)"
+            return None
+        return grasp

@@ -61,6 +61,11 @@ class Grasp:
     axis_yaw: float
     clear: bool = True
 
+    def finite(self) -> bool:
+        """Whether every number of the grasp is finite (a NaN grasp is no grasp)."""
+        values = (*self.position, self.yaw, self.opening, self.width, self.height, self.elongation, self.axis_yaw)
+        return len(self.position) == 3 and all(math.isfinite(float(v)) for v in values)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON-able)."""
         d = asdict(self)
@@ -211,7 +216,7 @@ def antipodal_grasp(
                 break
         if best is not None and best[1].clear and k == 0:
             break
-    return best[1] if best else None
+    return best[1] if best is not None and best[1].finite() else None
 
 
 def _hand_clear(depth: np.ndarray, camera: Camera, mask: np.ndarray, centre: np.ndarray, across: np.ndarray,

@@ -1,7 +1,11 @@
 """Reading model checkpoints without running pickled code: the one loader every
 model-backed plugin uses (extractors, the UOIS segmenter, GG-CNN grasps).
 
-torch is imported inside :func:`load_state_dict`, never at module import.
+:func:`load_into` puts a state dict into a module only after comparing it with the
+module's own, key by key and shape by shape, so a wrong file is a one-line error that
+names the file, the tensor and both shapes (never torch's many-line size-mismatch dump).
+
+torch is imported inside the functions, never at module import.
 """
 
 from __future__ import annotations
@@ -12,7 +16,8 @@ from typing import Any
 
 from objm.errors import DataError
 
-__all__ = ["UnreadableCheckpointError", "load_state_dict"]
+__all__ = ["UnreadableCheckpointError", "CheckpointMismatchError", "load_state_dict", "state_dict_mismatch",
+           "load_into"]
 
 
 class UnreadableCheckpointError(DataError):
@@ -69,3 +74,82 @@ def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
     if all(str(k).startswith("module.") for k in data):
         data = {k[len("module."):]: v for k, v in data.items()}
     return data
+
+
+class CheckpointMismatchError(DataError):
+    """A readable checkpoint whose tensors do not fit the network (names or shapes).
+
+    Attributes:
+        reason: the first differences, in one line (for callers that word their own message).
+    """
+
+    def __init__(self, message: str, *, reason: str, hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.reason = reason
+
+
+def _shape(value: Any) -> tuple[int, ...] | None:
+    shape = getattr(value, "shape", None)
+    return None if shape is None else tuple(int(d) for d in shape)
+
+
+def _names(keys: list[str], limit: int = 3) -> str:
+    more = f" (+{len(keys) - limit} more)" if len(keys) > limit else ""
+    return ", ".join(keys[:limit]) + more
+
+
+def state_dict_mismatch(expected: dict[str, Any], found: dict[str, Any]) -> str | None:
+    """How ``found`` (a checkpoint's tensors) differs from ``expected`` (a module's state dict).
+
+    Args:
+        expected: name → tensor the network holds (``module.state_dict()``).
+        found: name → tensor the file holds.
+
+    Returns:
+        None if both have the same names and every tensor the same shape; else one line
+        naming the first tensor of another shape (``tensor conv1.weight: expected shape
+        (32, 1, 9, 9), found (16, 1, 9, 9)``), then missing and unexpected names.
+    """
+    parts = []
+    wrong = [k for k in expected if k in found and _shape(found[k]) != _shape(expected[k])]
+    if wrong:
+        k = wrong[0]
+        got = _shape(found[k])
+        parts.append(f"tensor {k}: expected shape {_shape(expected[k])}, found "
+                     f"{got if got is not None else type(found[k]).__name__}"
+                     + (f" (+{len(wrong) - 1} more of other shapes)" if len(wrong) > 1 else ""))
+    missing = [k for k in expected if k not in found]
+    if missing:
+        parts.append(f"missing {len(missing)} tensor(s): {_names(missing)}")
+    unexpected = [str(k) for k in found if k not in expected]
+    if unexpected:
+        parts.append(f"{len(unexpected)} unexpected: {_names(unexpected)}")
+    return "; ".join(parts) or None
+
+
+def load_into(module: Any, state: dict[str, Any] | str | os.PathLike, *, context: str,
+              hint: str | None = None) -> Any:
+    """Load a checkpoint into ``module`` after checking every name and shape (strictly).
+
+    Args:
+        module: the network (``torch.nn.Module``), built with the expected layout.
+        state: name → tensor, or the path of a checkpoint (read with :func:`load_state_dict`).
+        context: the start of the error message, naming the file and the network, e.g.
+            ``"matcher.weights: /w/alexnet.safetensors does not fit alexnet"``.
+        hint: how to fix it (appended to the message).
+
+    Returns:
+        ``module``, with the weights loaded.
+
+    Raises:
+        CheckpointMismatchError: a tensor has another shape, or names are missing or
+            unexpected (one line: ``context: tensor NAME: expected shape …, found …``).
+        UnreadableCheckpointError: ``state`` is a path that cannot be read.
+    """
+    if not isinstance(state, dict):
+        state = load_state_dict(state)
+    reason = state_dict_mismatch(module.state_dict(), state)
+    if reason is not None:
+        raise CheckpointMismatchError(f"{context}: {reason}", reason=reason, hint=hint)
+    module.load_state_dict(state, strict=True)
+    return module

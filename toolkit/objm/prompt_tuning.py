@@ -287,6 +287,11 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
         "n_tune": int(len(tune_idx)), "n_held_out": int(len(held_idx)), "classes": classes,
         "meta": dict(prompt_file.meta), "per_class": per_class,
     }
+    if len(classes) < 2:
+        # Classification over one label is always right: 100 % says nothing about the prompts.
+        warning = (f"only one class ({classes[0] if classes else '-'}): classification over one label is always "
+                   "right, so the prompts cannot be tuned or measured; use a dataset with two or more classes")
+        report["warnings"] = [warning]  # printed by ``objm prompts tune`` (objm.cli.prompts_cmd.print_tuning)
     return TuningResult(prompt_file=prompt_file, report=report)
 
 

@@ -26,6 +26,7 @@ __all__ = [
     "list_plugins",
     "load_plugin",
     "create_plugin",
+    "build_plugin_checked",
     "create_matcher",
     "plugin_defaults",
 ]
@@ -209,6 +210,36 @@ class Registry:
                 )
         return cls(**kwargs)
 
+    def build(self, kind: str, name: str, /, **config: Any) -> Any:
+        """Construct a plugin from user config: values checked against its signature first.
+
+        Unlike :meth:`create` (for code that passes its own objects), a value whose type does
+        not fit the constructor's annotation (or default) is refused before construction, and
+        a ``TypeError``/``ValueError`` the constructor raises becomes one line naming the
+        plugin (and the parameter, when its name is in the message).
+
+        Raises:
+            ConfigError: an unknown parameter or a value of the wrong type (exit code 2).
+            PluginError: the constructor failed on the values (exit code 2).
+        """
+        from objm.errors import ObjmError, PluginError
+        from objm.plugin_args import check_arguments
+
+        cls = self.load(kind, name)
+        kwargs = {k: v for k, v in config.items() if not str(k).startswith("_")}
+        check_arguments(kind, name, cls, kwargs)
+        try:
+            return self.create(kind, name, **config)
+        except ObjmError:
+            raise
+        except (TypeError, ValueError) as exc:
+            text = " ".join(str(exc).split())[:300]
+            named = [k for k in kwargs if k in text]
+            where = f" ({', '.join(f'{kind}.{k}={kwargs[k]!r}' for k in named)})" if named else ""
+            raise PluginError(f"{kind} {name!r} cannot be built from its config{where}: "
+                              f"{type(exc).__name__}: {text}",
+                              hint=f"check the {kind}.* values (objm config show {kind}={name})") from None
+
     def defaults(self, kind: str, name: str) -> dict[str, Any]:
         """A plugin's constructor keyword defaults: its config when it ships no YAML.
 
@@ -255,6 +286,11 @@ def load_plugin(kind: str, name: str) -> Any:
 def create_plugin(kind: str, name: str, /, **config: Any) -> Any:
     """Construct an installed plugin with its config as keyword arguments."""
     return default_registry().create(kind, name, **config)
+
+
+def build_plugin_checked(kind: str, name: str, /, **config: Any) -> Any:
+    """Construct an installed plugin from user config (see :meth:`Registry.build`)."""
+    return default_registry().build(kind, name, **config)
 
 
 def create_matcher(name: str, /, **config: Any) -> Any:

@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from objm.checkpoints import load_state_dict
+from objm.checkpoints import load_into, load_state_dict
 from objm.devices import resolve_device, resolve_dtype
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
@@ -256,6 +256,16 @@ class TorchExtractor:
                 chunks.append(torch.nn.functional.normalize(feats, dim=-1).cpu())
         self.images_encoded += len(crops)
         return torch.cat(chunks).numpy()
+
+    def load_checked(self, net: Any, checkpoint: Path) -> Any:
+        """Load ``checkpoint`` into ``net`` after checking every tensor's name and shape.
+
+        Raises:
+            DataError: unreadable, or not this network's (one line naming the file, the
+                first tensor of another shape with both shapes, missing and unexpected names).
+        """
+        return load_into(net, load_state_dict(checkpoint), context=f"checkpoint {checkpoint} does not fit "
+                         f"{self.model_id}", hint="check the model name matches the weights")
 
     def check_loaded(self, incompatible: Any, checkpoint: Path | None) -> None:
         """Fail unless a strict load matched every parameter (open_clip only warns otherwise)."""

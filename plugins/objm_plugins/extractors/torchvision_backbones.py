@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 from objm.weights import WeightsSpec
 from objm.weights_sources import torchvision_spec
-from objm_plugins.extractors._torch_base import TorchExtractor, load_state_dict
+from objm_plugins.extractors._torch_base import TorchExtractor
 
 __all__ = ["TorchvisionBackbone", "AlexNetConv3Extractor", "ResNet50SpatialExtractor", "ResNet50GlobalExtractor"]
 
@@ -91,8 +91,8 @@ class TorchvisionBackbone(TorchExtractor):
         net = self._network()
         checkpoint = self.resolved.checkpoint
         if checkpoint is not None:
-            # strict: every parameter must come from the file, none may be left random.
-            self.check_loaded(net.load_state_dict(load_state_dict(checkpoint), strict=False), checkpoint)
+            # strict: every parameter must come from the file with its shape, none may be left random.
+            self.load_checked(net, checkpoint)
         transform = get_model_weights(self.arch)[self.pretrained].transforms()
         return self._cut(net), transform, transform.mean
 

@@ -213,7 +213,7 @@ def load_uois_checkpoint(kind: str, path: str | Path, key: str, how: str) -> Any
         CheckpointsMissingError: there is no file at ``path`` (exit code 2).
         DataError: the file is unreadable, or not a checkpoint of this network.
     """
-    from objm.checkpoints import UnreadableCheckpointError, load_state_dict
+    from objm.checkpoints import UnreadableCheckpointError, load_into, load_state_dict
 
     p = Path(path).expanduser()
     if not p.is_file():
@@ -230,12 +230,5 @@ def load_uois_checkpoint(kind: str, path: str | Path, key: str, how: str) -> Any
                         f"{'is missing' if first is None else 'takes ' + str(first.shape[1]) + ' channels'}, "
                         f"the {kind.upper()}'s takes {channels})", hint=how)
     net = (build_dsn if kind == "dsn" else build_rrn)(int(first.shape[0]))
-    own = net.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    wrong = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(getattr(state[k], "shape", ())))
-    if missing or unexpected or wrong:
-        raise DataError(f"{key}: {p} is not a UOIS {what} checkpoint (missing {missing[:3]}, unexpected "
-                        f"{unexpected[:3]}, other shapes {wrong[:3]})", hint=how)
-    net.load_state_dict(state)
-    return net.eval()
+    # Names and shapes checked before loading: a wrong tensor is named with both shapes.
+    return load_into(net, state, context=f"{key}: {p} is not a UOIS {what} checkpoint", hint=how).eval()

@@ -11,6 +11,7 @@ arranges the scene, and a policy drives the arm through the primitives here
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Sequence
 
@@ -21,7 +22,7 @@ from objm.errors import ConfigError
 from objm_robots.grasping import Grasp, antipodal_grasp
 from objm_robots.panda.camera import RENDERERS, load_egl, overhead_camera, render_view, video_camera, wrist_camera
 from objm_robots.panda.gripper import MAX_WIDTH, Gripper
-from objm_robots.panda.motion import Motion
+from objm_robots.panda.motion import DEFAULT_TIME_LIMIT, Motion
 from objm_robots.panda.robot import HOME, PandaArm
 from objm_robots.panda.timing import StageTimer
 from objm_robots.world import Catalogue, Render, Table, World
@@ -69,6 +70,8 @@ class PandaEnv:
             learning) or ``ggcnn`` (GG-CNN from ``ggcnn_weights``).
         ggcnn_weights: path of a GG-CNN state dict (``.pt``/``.pth``/``.safetensors``).
         device: where GG-CNN runs (``auto``, ``cpu``, ``cuda``…); the simulation runs on the CPU.
+        move_time_limit: longest arm move (simulated seconds); a longer one, like one to a
+            non-finite or unreachable target, fails (the episode records it and goes on).
     """
 
     def __init__(
@@ -98,13 +101,14 @@ class PandaEnv:
         grasp: str = "antipodal",
         ggcnn_weights: str | None = None,
         device: str | None = None,
+        move_time_limit: float = DEFAULT_TIME_LIMIT,
     ) -> None:
         if renderer not in RENDERERS:
             raise ConfigError(f"robot.renderer={renderer!r} is not valid; use one of: {', '.join(RENDERERS)}")
         for name, value in (("time_step", time_step), ("camera_height", camera_height), ("fov", fov),
                             ("gripper_force", gripper_force), ("approach_speed", approach_speed),
                             ("transit_speed", transit_speed), ("safe_height", safe_height),
-                            ("object_mass", object_mass)):
+                            ("object_mass", object_mass), ("move_time_limit", move_time_limit)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
                 raise ConfigError(f"robot.{name}={value!r} must be a positive number")
         self.renderer = renderer
@@ -126,6 +130,9 @@ class PandaEnv:
         self.object_mass, self.rolling_friction = float(object_mass), float(rolling_friction)
         self.approach_speed, self.transit_speed = float(approach_speed), float(transit_speed)
         self.safe_height = float(safe_height)
+        self.move_time_limit = float(move_time_limit)
+        if not math.isfinite(self.move_time_limit):
+            raise ConfigError(f"robot.move_time_limit={move_time_limit!r} must be a finite number of seconds")
         self.video_size = _size(video_size, "video_size")
         self.video_every = max(1, int(video_every))
         if grasp not in GRASPS:
@@ -149,6 +156,8 @@ class PandaEnv:
         self.frames: list[np.ndarray] = []
         self.wrist_frames: list[np.ndarray] = []
         self._objects: list[int] = []
+        #: Why the last :meth:`plan_grasp` gave no grasp (None after one that gave a grasp).
+        self.grasp_failure: str | None = None
 
     # ---------------------------------------------------------------- episode lifecycle
     def reset(self, catalogue: Catalogue, table: Table, *, record: bool = False) -> World:
@@ -180,7 +189,7 @@ class PandaEnv:
                                friction=self.finger_friction)
         self.camera = overhead_camera(self.image_size, self.camera_height, self.fov, table.top_z)
         self.video_camera = video_camera(self.video_size, table.top_z)
-        self.motion = Motion(self)
+        self.motion = Motion(self, time_limit=self.move_time_limit)
         self._objects = []
         return world
 
@@ -299,16 +308,24 @@ class PandaEnv:
             table_z: height of the table top.
 
         Returns:
-            The :class:`~objm_robots.grasping.Grasp`, or ``None`` if none fits the hand.
+            The :class:`~objm_robots.grasping.Grasp`, or ``None`` if none fits the hand or
+            the method's output is not finite (a failed grasp; :attr:`grasp_failure` says why).
         """
         if self._grasper is not None:
-            return self._grasper(depth, mask, camera, table_z)
-        return antipodal_grasp(depth, mask, camera, table_z=table_z)
+            grasp = self._grasper(depth, mask, camera, table_z)
+            why = self._grasper.failure or "GG-CNN found no grasp on the object"
+        else:
+            grasp = antipodal_grasp(depth, mask, camera, table_z=table_z)
+            why = "no grasp fits the gripper"
+        if grasp is not None and not grasp.finite():
+            grasp, why = None, "the grasp has non-finite values"
+        self.grasp_failure = None if grasp is not None else why
+        return grasp
 
     # ---------------------------------------------------------------- primitives
-    def home(self) -> None:
-        """Move the arm to its tucked pose, out of the overhead camera's view."""
-        self.motion.joints(HOME, speed=1.5)
+    def home(self) -> bool:
+        """Move the arm to its tucked pose, out of the overhead camera's view (False if refused)."""
+        return self.motion.joints(HOME, speed=1.5)
 
     def pick(self, position: Sequence[float], yaw: float, opening: float) -> bool:
         """Top-down grasp: pre-shape, approach from above, descend, close, lift.
@@ -320,9 +337,11 @@ class PandaEnv:
 
         Returns:
             True if something is held after lifting (the fingers did not close fully),
-            False if the grasp missed or the pose is unreachable.
+            False if the grasp missed or the pose is unreachable, not finite or too far
+            (``motion.failure`` says why).
         """
         assert self.gripper is not None
+        self.motion.failure = None
         x, y, z = (float(v) for v in position)
         top = self.world.table.top_z + self.safe_height  # type: ignore[union-attr]
         self.gripper.open(min(MAX_WIDTH, opening))
@@ -350,6 +369,7 @@ class PandaEnv:
             False if the place pose is unreachable (the object is still held), else True.
         """
         assert self.gripper is not None
+        self.motion.failure = None
         x, y, z = (float(v) for v in position)
         top = self.world.table.top_z + self.safe_height  # type: ignore[union-attr]
         if not self.motion.line((x, y, top), yaw, self.transit_speed):

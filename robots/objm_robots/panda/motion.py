@@ -5,6 +5,12 @@ seeded with the one before (so the arm moves smoothly and the hand really travel
 straight line, e.g. straight down onto an object rather than sweeping across its
 neighbours). The path is timed with a smoothstep profile, so a held object is not
 jerked at the start and end, and followed with the joint position servos.
+
+Every move is bounded: a non-finite target is refused before any solver runs, a line
+has at most :data:`MAX_WAYPOINTS` waypoints (each a bounded IK solve), and a move whose
+timed path would take longer than the time limit (simulated seconds) is refused. A
+refused or unreachable move returns False, says why in :attr:`Motion.failure`, and
+leaves the arm where it was: the episode goes on and records the failure.
 """
 
 from __future__ import annotations
@@ -18,9 +24,13 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from objm_robots.panda.env import PandaEnv
 
-__all__ = ["Motion"]
+__all__ = ["Motion", "MAX_WAYPOINTS", "DEFAULT_TIME_LIMIT"]
 
 _WAYPOINT_M = 0.02
+#: Waypoints of one hand line at most (4 m at 2 cm: farther than the arm reaches).
+MAX_WAYPOINTS = 200
+#: Default limit (simulated seconds) of one move.
+DEFAULT_TIME_LIMIT = 30.0
 # Smoothstep's peak speed is 1.5 times its mean: the nominal speed is the peak.
 _PEAK = 1.5
 
@@ -30,10 +40,21 @@ class Motion:
 
     Args:
         env: the environment (its arm, timer and :meth:`~PandaEnv.step`).
+        time_limit: longest move (simulated seconds); a longer one is refused.
+
+    Attributes:
+        failure: why the last refused or unreachable move failed (None while none has;
+            the caller may reset it).
     """
 
-    def __init__(self, env: "PandaEnv") -> None:
+    def __init__(self, env: "PandaEnv", time_limit: float = DEFAULT_TIME_LIMIT) -> None:
         self.env = env
+        self.time_limit = float(time_limit)
+        self.failure: str | None = None
+
+    def _refuse(self, why: str) -> bool:
+        self.failure = why
+        return False
 
     def line(self, target: Sequence[float], yaw: float, speed: float) -> bool:
         """Move the grasp point along a straight line to ``target``, turning the hand to ``yaw``.
@@ -45,41 +66,62 @@ class Motion:
             speed: peak hand speed (m/s).
 
         Returns:
-            False (without moving) if a waypoint is out of reach, else True.
+            False (without moving) if the target or yaw is not finite, a waypoint is out of
+            reach, or the line needs too many waypoints or too long; else True.
         """
         env = self.env
         arm = env.arm
         assert arm is not None
+        goal = np.asarray(target, dtype=np.float64)
+        if goal.shape != (3,) or not np.isfinite(goal).all() or not math.isfinite(float(yaw)):
+            return self._refuse(f"non-finite move target {np.round(goal, 4).tolist()} yaw {yaw}")
+        if not (math.isfinite(float(speed)) and speed > 0):
+            return self._refuse(f"move speed {speed} is not a positive number")
         t0 = time.perf_counter()
         start, orn = arm.grasp_pose()
-        goal = np.asarray(target, dtype=np.float64)
         yaw0 = _closing_yaw(orn)
         yaw1 = yaw0 + _half_turn_delta(yaw - yaw0)
         dist = float(np.linalg.norm(goal - start))
         turn = abs(yaw1 - yaw0)
+        duration = max(dist / speed, turn / 1.5) * _PEAK
+        if duration > self.time_limit:
+            return self._refuse(f"the move would take {duration:.1f} s (robot.move_time_limit={self.time_limit:g})")
         n = max(1, int(math.ceil(max(dist / _WAYPOINT_M, turn / 0.2))))
+        if n > MAX_WAYPOINTS:
+            return self._refuse(f"the move needs {n} waypoints (at most {MAX_WAYPOINTS})")
         qs = [arm.joints()]
         for i in range(1, n + 1):
             s = i / n
             res = arm.ik(start + (goal - start) * s, yaw0 + (yaw1 - yaw0) * s, seed=qs[-1])
             if not res.ok():
                 env.timer.add("planning", time.perf_counter() - t0)
-                return False
+                return self._refuse(f"waypoint {i}/{n} towards {np.round(goal, 4).tolist()} is out of reach")
             qs.append(res.q)
         env.timer.add("planning", time.perf_counter() - t0)
-        duration = max(dist / speed, turn / 1.5) * _PEAK
         self._follow(np.array(qs), duration)
         self._converge(qs[-1], goal)
         return True
 
-    def joints(self, q: Sequence[float], speed: float = 1.0) -> None:
-        """Move in joint space to ``q`` (peak joint speed ``speed`` rad/s)."""
+    def joints(self, q: Sequence[float], speed: float = 1.0) -> bool:
+        """Move in joint space to ``q`` (peak joint speed ``speed`` rad/s).
+
+        Returns:
+            False (without moving) if ``q`` is not 7 finite angles or the move would take
+            longer than the time limit, else True.
+        """
         arm = self.env.arm
         assert arm is not None
         q0, q1 = arm.joints(), np.asarray(q, dtype=np.float64)
+        if q1.shape != q0.shape or not np.isfinite(q1).all():
+            return self._refuse(f"non-finite joint target {np.round(q1, 4).tolist()}")
+        if not (math.isfinite(float(speed)) and speed > 0):
+            return self._refuse(f"joint speed {speed} is not a positive number")
         duration = float(np.abs(q1 - q0).max()) / speed * _PEAK
+        if duration > self.time_limit:
+            return self._refuse(f"the move would take {duration:.1f} s (robot.move_time_limit={self.time_limit:g})")
         self._follow(np.stack([q0, q1]), duration)
         self._converge(q1, None)
+        return True
 
     def _follow(self, qs: np.ndarray, duration: float) -> None:
         env = self.env

@@ -144,13 +144,20 @@ class PandaArm:
             position: world target of the grasp point (metres).
             yaw: direction the fingers close along (radians).
             seed: joint angles to start from (default: the arm's current ones).
-            iterations: outer solver restarts from the previous solution.
+            iterations: outer solver restarts from the previous solution (each at most
+                100 solver iterations, so a solve is bounded).
 
         Returns:
-            The best :class:`IKResult`.
+            The best :class:`IKResult`; a non-finite ``position``, ``yaw`` or ``seed`` gets
+            one with infinite errors (not :meth:`~IKResult.ok`) without calling the solver.
         """
         seed_q = np.asarray(self.joints() if seed is None else seed, dtype=np.float64)
         pos = np.asarray(position, dtype=np.float64)
+        if pos.shape != (3,) or not np.isfinite(pos).all() or not math.isfinite(float(yaw)) \
+                or not np.isfinite(seed_q).all():
+            # pybullet's null-space solver never returns on a NaN target: refuse it here.
+            return IKResult(q=np.where(np.isfinite(seed_q), seed_q, 0.0), position_error=math.inf,
+                            orientation_error=math.inf)
         best: IKResult | None = None
         for y in (yaw, yaw + math.pi):
             res = self._solve(pos, _wrap(y), seed_q, iterations)
@@ -193,6 +200,10 @@ class PandaArm:
             q = list(p.calculateInverseKinematics(
                 body, GRASP_LINK, pos.tolist(), orn, maxNumIterations=100, residualThreshold=1e-6,
                 physicsClientId=cid, **kwargs))
+            if not all(math.isfinite(a) for a in q):
+                # A degenerate solve: no solution from here (never fed back to the solver).
+                return IKResult(q=np.asarray(seed, dtype=np.float64), position_error=math.inf,
+                                orientation_error=math.inf)
             q = [float(np.clip(a, lo, hi)) for a, lo, hi in zip(q, _LOWER, _UPPER)]
             for j, a in zip(_MOVABLE, q):
                 p.resetJointState(body, j, a, physicsClientId=cid)

@@ -103,6 +103,8 @@ def print_tuning(report: dict[str, Any], paths: dict[str, Path]) -> None:
               f"accuracy {_pct(tuning['accuracy']['top1'])}%)", highlight=False)
     if report["meta"].get("weights") == "random":
         out.print("[yellow]warning:[/] random weights — not a pretrained result")
+    for warning in report.get("warnings", []):
+        out.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
     out.print(f"prompt file: {paths['prompts']}", highlight=False, soft_wrap=True)
     out.print(f"report: {paths['report']}", highlight=False, soft_wrap=True)
     out.print(f"use it: objm run prompts=file prompts.path={paths['prompts']}", highlight=False, soft_wrap=True)
