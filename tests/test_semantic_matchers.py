@@ -61,17 +61,26 @@ def test_semfeat_n_uses_the_targets_labels_and_k_all_of_them(tiny_clip):
     assert not np.allclose(s_n, s_k)
 
 
-def test_semfeat_n_needs_target_labels(tiny_clip):
+def test_semfeat_n_unlabelled_targets_take_part_and_an_empty_label_set_falls_back_to_k(tiny_clip):
     from objm.types import Crop
 
-    m = _semfeat()
+    m, k = _semfeat(), _semfeat(labels="all")
     p = _problem(2)
     unlabelled = Crop(image=p.target[0].image, mask=p.target[0].mask, label=None, instance=None, key="u")
-    with pytest.raises(DataError, match="target crop 'u' has no label: labels=present .*matcher.labels=all"):
-        m.similarity(p.source, [unlabelled], p.labels)
-    assert _semfeat(labels="all").similarity(p.source, [unlabelled], p.labels).shape == (1, 3)
+    # No target label known: Y = the K labels, so -N gives -K's matrix (and counts the fallback).
+    np.testing.assert_allclose(m.similarity(p.source, [unlabelled], p.labels),
+                               k.similarity(p.source, [unlabelled], p.labels), rtol=1e-6)
+    assert m.stats()["label_set_fallbacks"] == 1 and m.stats()["label_set"] == "present/both"
+    # One unlabelled target among labelled ones: Y = the labelled targets' labels; it takes part.
+    seen = []
+    real = m.label_features
+    m.label_features = lambda labels: (seen.append(list(labels)), real(labels))[1]
+    s = m.similarity(p.source, [unlabelled, *p.target[1:]], p.labels)
+    assert s.shape == (3, 3) and np.isfinite(s).all() and seen == [["green", "blue"]]
     with pytest.raises(ConfigError, match="labels must be 'present'"):
         _semfeat(labels="some")
+    with pytest.raises(ConfigError, match="present must be 'both'.*matcher.present=target"):
+        _semfeat(present="source")
 
 
 def test_text_features_are_computed_once_per_model_and_prompt_set(tiny_clip):
@@ -167,6 +176,8 @@ def test_random_weights_run_then_a_second_run_embeds_nothing(cli, toy_plugins, t
     assert (out + err).count("random weights") >= 2  # the log's warning and the table's
     first = json.loads((tmp_path / "a" / "results.json").read_text())
     assert first["weights"] == "random" and first["crops_embedded"] == 3 * 6 and first["cache_hits"] == 0
+    if name in ("clip_semfeat", "clip_discrete"):  # the -N/-K label set is recorded (issue 12)
+        assert first["matcher_stats"]["label_set"] == ("present/both" if name == "clip_semfeat" else "all")
     code, _, err = cli(*args, f"hydra.run.dir={tmp_path / 'b'}")
     assert code == 0, err
     second = json.loads((tmp_path / "b" / "results.json").read_text())

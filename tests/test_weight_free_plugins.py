@@ -50,7 +50,7 @@ def tag(key, label=None, instance=None):
 def test_red_object_on_blue_background_puts_all_hue_mass_in_red_bin():
     crop = solid_object("red", RED, BLUE)
     assert (~crop.mask).any()  # the padded box does hold blue background pixels
-    feat = ColourHistExtractor(hue_bins=30, saturation_bins=32).encode_images([crop])
+    feat = ColourHistExtractor(hue_bins=30, saturation_bins=32, pixels="mask").encode_images([crop])
     assert feat.shape == (1, 62) and feat.dtype == np.float32
     hue, sat = feat[0, :30], feat[0, 30:]
     # Red: OpenCV H=0 → bin 0. Blue would be H=120 → bin 120*30//180 = 20: must stay empty.
@@ -64,7 +64,7 @@ def test_histogram_values_by_hand():
     image = np.array([[RED, RED, BLUE], [GREEN, WHITE, BLUE]], dtype=np.uint8)
     mask = np.array([[True, True, False], [True, True, False]])
     crop = Crop(image, mask, None, None, "hand")
-    feat = ColourHistExtractor(hue_bins=6, saturation_bins=4).encode_images([crop])[0]
+    feat = ColourHistExtractor(hue_bins=6, saturation_bins=4, pixels="mask").encode_images([crop])[0]
     # HSV (OpenCV uint8): red (0, 255), green (60, 255), white (0, 0), blue (120, 255).
     # Hue bins of 30 units: red, white → 0; green → 2; (blue → 4, masked out).
     np.testing.assert_allclose(feat[:6], [0.75, 0, 0.25, 0, 0, 0])
@@ -72,14 +72,15 @@ def test_histogram_values_by_hand():
     np.testing.assert_allclose(feat[6:], [0.25, 0, 0, 0.75])
 
 
-def test_histogram_matches_cv2_calchist_on_random_image():
+@pytest.mark.parametrize("pixels", ["crop", "mask"])
+def test_histogram_matches_cv2_calchist_on_random_image(pixels):
     rng = np.random.default_rng(0)
     image = rng.integers(0, 256, size=(20, 24, 3), dtype=np.uint8)
     mask = rng.random((20, 24)) < 0.4
     crop = Crop(image, mask, None, None, "rand")
-    feat = ColourHistExtractor(hue_bins=30, saturation_bins=32).encode_images([crop])[0]
+    feat = ColourHistExtractor(hue_bins=30, saturation_bins=32, pixels=pixels).encode_images([crop])[0]
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
-    m8 = mask.astype(np.uint8)
+    m8 = mask.astype(np.uint8) if pixels == "mask" else None
     hue = cv2.calcHist([hsv], [0], m8, [30], [0, 180]).ravel()
     sat = cv2.calcHist([hsv], [1], m8, [32], [0, 256]).ravel()
     np.testing.assert_allclose(feat, np.concatenate([hue / hue.sum(), sat / sat.sum()]), rtol=1e-6)
@@ -88,7 +89,12 @@ def test_histogram_matches_cv2_calchist_on_random_image():
 def test_empty_mask_names_the_crop():
     crop = Crop(np.zeros((3, 3, 3), np.uint8), np.zeros((3, 3), bool), "cup", None, "lvis:ann/42")
     with pytest.raises(DataError, match=r"crop 'lvis:ann/42': empty mask"):
-        ColourHistExtractor().encode_images([crop])
+        ColourHistExtractor(pixels="mask").encode_images([crop])
+    # The paper's whole-crop histogram needs no mask: 9 black pixels, H=S=0.
+    feat = ColourHistExtractor(hue_bins=2, saturation_bins=2).encode_images([crop])[0]
+    np.testing.assert_array_equal(feat, [1, 0, 1, 0])
+    with pytest.raises(ConfigError, match="pixels must be 'crop'.*'mask'"):
+        ColourHistExtractor(pixels="object")
 
 
 def test_no_crops_gives_empty_features():
@@ -105,7 +111,7 @@ def test_colour_hist_matcher_cosine_by_hand():
     red_on_blue = solid_object("a", RED, BLUE)
     red_on_green = solid_object("b", RED, GREEN)
     blue_on_red = solid_object("c", BLUE, RED)
-    s = ColourHistMatcher().similarity([red_on_green, blue_on_red], [red_on_blue], labels=[])
+    s = ColourHistMatcher(pixels="mask").similarity([red_on_green, blue_on_red], [red_on_blue], labels=[])
     # Same object colour, different background: identical histograms → 1.
     # Red vs blue object: hue parts disjoint, saturation parts equal (bin 31):
     # (e_0 + e_sat31) · (e_20 + e_sat31) / (√2 √2) = 1/2.

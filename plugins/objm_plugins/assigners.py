@@ -7,27 +7,47 @@ from __future__ import annotations
 
 import numpy as np
 
-from objm.assignment import argmax_assignment, check_threshold, hungarian_assignment
+from objm.assignment import (DIRECTIONS, argmax_assignment, argmax_by_source, check_threshold, hungarian_assignment,
+                             targets_from_sources)
+from objm.errors import ConfigError
 
 __all__ = ["ArgmaxAssigner", "HungarianAssigner"]
 
 
 class ArgmaxAssigner:
-    """Each target takes its most similar source (two targets may share one).
+    """Argmax assignment, read per target (default) or per source.
+
+    - ``direction="target"``: each target takes its most similar source (two targets may
+      share one); the accuracy counts targets (DESIGN.md).
+    - ``direction="source"``: each source takes its most similar target, so one target may be
+      matched to many sources: the reading of the paper's Fig. 5 ("one target object matched
+      to many source objects"). The accuracy then counts *sources*: a source is valid if its
+      identity (label, or instance in same-instance problems) appears among the targets,
+      correct if its chosen target has that identity; accuracy = total correct sources /
+      total valid sources over all problems (:func:`objm.metrics.score_problem` with
+      ``source_assignment``). ``assign(S)`` still returns ``(n_target,)``: per target, the
+      best-scoring source that chose it, or -1 (:func:`objm.assignment.targets_from_sources`),
+      and :meth:`assign_sources` the ``(n_source,)`` choice itself
+      (the :class:`objm.assignment.SourceAssigner` capability).
 
     Args:
-        threshold: if not None, a target whose best score is below it stays
-            unmatched (-1). None (default) always matches when there is a source.
+        threshold: if not None, a target (a source, with ``direction="source"``) whose best
+            score is below it stays unmatched (-1). None (default) always matches.
+        direction: ``target`` (default) or ``source``.
 
     Raises:
-        ConfigError: if ``threshold`` is not None or a finite number.
+        ConfigError: if ``threshold`` is not None or a finite number, or ``direction`` is unknown.
     """
 
-    def __init__(self, threshold: float | None = None) -> None:
+    def __init__(self, threshold: float | None = None, direction: str = "target") -> None:
         self.threshold = check_threshold(threshold)
+        if direction not in DIRECTIONS:
+            raise ConfigError(f"assigner.direction must be 'target' (each target takes a source) or 'source' "
+                              f"(each source takes a target), got {direction!r}", hint="e.g. assigner.direction=source")
+        self.direction = direction
 
     def assign(self, similarity: np.ndarray) -> np.ndarray:
-        """Argmax per target row.
+        """Argmax per target row (``direction=target``), or the target view of the per-source argmax.
 
         Args:
             similarity: ``(n_target, n_source)`` scores.
@@ -38,7 +58,23 @@ class ArgmaxAssigner:
         Raises:
             DataError: if the matrix is not 2-D or holds NaN/inf.
         """
+        if self.direction == "source":
+            return targets_from_sources(similarity, self.assign_sources(similarity))
         return argmax_assignment(similarity, threshold=self.threshold)
+
+    def assign_sources(self, similarity: np.ndarray) -> np.ndarray:
+        """Argmax per source column: each source's most similar target.
+
+        Args:
+            similarity: ``(n_target, n_source)`` scores.
+
+        Returns:
+            int64 ``(n_source,)``: target index per source, -1 = none.
+
+        Raises:
+            DataError: if the matrix is not 2-D or holds NaN/inf.
+        """
+        return argmax_by_source(similarity, threshold=self.threshold)
 
 
 class HungarianAssigner:

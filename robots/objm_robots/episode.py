@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from objm.assignment import assign_problem
 from objm.cropping import crop_from_mask
 from objm.errors import ObjmError
 from objm.metrics import score_problem
@@ -21,7 +22,7 @@ from objm_robots.policy import RearrangePolicy
 from objm_robots.tasks.rearrange import RearrangeTask
 from objm_robots.world import Render
 
-__all__ = ["run_episode", "EpisodeArtefacts", "STAGES"]
+__all__ = ["run_episode", "EpisodeArtefacts", "STAGES", "unlabelled_segments"]
 
 #: The stages whose seconds every record splits.
 STAGES = ("physics", "rendering", "perception", "matching", "planning")
@@ -48,6 +49,12 @@ class EpisodeArtefacts:
     correct: list[bool | None]
     frames: list[np.ndarray] = field(default_factory=list)
     wrist: list[np.ndarray] = field(default_factory=list)
+
+
+def unlabelled_segments(target: list[Crop], source: list[Crop]) -> dict[str, list[int]]:
+    """The episode record's ``unlabelled_segments``: indices of goal and current crops without a label."""
+    return {"goal": [k for k, c in enumerate(target) if c.label is None],
+            "current": [k for k, c in enumerate(source) if c.label is None]}
 
 
 def _crops(segmenter: Any, rgb: np.ndarray, masks: list[np.ndarray], tag: str) -> list[Crop]:
@@ -98,6 +105,7 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
 
     match_error = None
     assignment = np.full(len(target), -1, dtype=np.int64)
+    by_source = None
     with timer.time("matching"):
         if target and source:
             try:
@@ -108,12 +116,15 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
                 if sim.shape != (len(target), len(source)):
                     raise ObjmError(f"the matcher returned a similarity of shape {sim.shape}; "
                                     f"expected {(len(target), len(source))} (targets × sources)")
-                assignment = np.asarray(assigner.assign(sim), dtype=np.int64)
+                # A matcher whose rule is the assignment (CLIP-Discrete) assigns; else the assigner.
+                assignment, by_source = assign_problem(matcher, assigner, sim)
+                assignment = np.asarray(assignment, dtype=np.int64)
             except ObjmError as exc:
                 match_error = str(exc)
+                assignment, by_source = np.full(len(target), -1, dtype=np.int64), None
     problem = MatchingProblem(id=f"rearrange:{seed}/{index}", source=source, target=target, labels=task.labels,
                               match_by="instance" if task.setting == "same_instance" else "label")
-    score = score_problem(problem, assignment)
+    score = score_problem(problem, assignment, source_assignment=by_source)
 
     policy = RearrangePolicy(env, segmenter, task.object_seg, grasp_retries=grasp_retries)
     result = policy.run(c_masks, g_masks, g_loc, assignment.tolist(), cur)
@@ -164,9 +175,13 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
         "segments": {"goal": len(g_masks), "current": len(c_masks),
                      "spurious": int(sum(t < 0 for t in g_truth) + sum(t < 0 for t in c_truth)),
                      "error": seg_error},
+        # Segments with no object behind them (no ground-truth label): they took part in the
+        # matching like any segment (semantic matchers use the known labels), by index per image.
+        "unlabelled_segments": unlabelled_segments(target, source),
         "matching": {"correct": score.correct, "valid": score.valid,
                      "accuracy": round(score.correct / score.valid, 4) if score.valid else None,
                      "assignment": assignment.tolist(), "target_truth": g_truth, "source_truth": c_truth,
+                     **({"source_assignment": score.source_assignment} if by_source is not None else {}),
                      "error": match_error},
         "objects": objects,
         # The scene's planned occluding pair (object indices; null when drawn without one) and

@@ -230,7 +230,7 @@ class RearrangePolicy:
         with env.timer.time("perception"):
             grasp = env.plan_grasp(obs.depth, mask, obs.camera, self.top_z)
         if grasp is None:
-            event["error"] = "no grasp fits the gripper"
+            event["error"] = env.grasp_failure or "no grasp fits the gripper"
             return event
         event["grasp"] = grasp.to_dict()
         # Turn elongated objects to their goal's axis (the gripper is symmetric: mod π).
@@ -243,6 +243,8 @@ class RearrangePolicy:
         lift = grasp.position[2] - self.top_z
         ok = env.pick(grasp.position, grasp.yaw, grasp.opening)
         event["held"] = bool(ok)
+        if not ok and env.motion.failure:
+            event["error"] = env.motion.failure  # a refused move: non-finite, unreachable or too long
         if ok:
             placed = env.place((place_xy[0], place_xy[1], self.top_z + lift + 0.008), grasp.yaw + turn,
                                grasp.opening)

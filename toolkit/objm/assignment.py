@@ -11,19 +11,114 @@ when that target is left unmatched.
 
 An optional ``threshold`` forbids every entry below it: such a pair is never
 matched, and a target whose allowed entries are all taken (or absent) gets ``-1``.
+
+Reading ``S`` by columns instead (:func:`argmax_by_source`): each *source* takes its most
+similar target, so one target may be matched to many sources (the paper's Fig. 5). Its
+result is ``(n_source,)``; :func:`targets_from_sources` projects it onto the targets for
+callers that need the ``(n_target,)`` shape.
+
+Two optional capabilities refine this, each a :class:`typing.Protocol` checked with
+``isinstance`` (never by probing attributes):
+
+- :class:`SelfAssigningMatcher`: a matcher whose rule is itself an assignment (CLIP-Discrete's
+  "same label = match") returns it from ``matcher_assignment(S)``; the assigner is then not asked.
+- :class:`SourceAssigner`: an assigner that can read ``S`` by columns (``direction == "source"``)
+  returns each source's target from ``assign_sources(S)``; the accuracy then counts sources.
+
+:func:`assign_problem` applies both, in that order; every caller (``objm run``, the robot)
+goes through it.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from objm.errors import ConfigError, DataError
 
-__all__ = ["argmax_assignment", "hungarian_assignment", "check_similarity", "check_threshold"]
+__all__ = ["argmax_assignment", "argmax_by_source", "targets_from_sources", "hungarian_assignment",
+           "check_similarity", "check_threshold", "SelfAssigningMatcher", "SourceAssigner", "assign_problem",
+           "DIRECTIONS"]
+
+#: Directions an argmax reads ``S`` in: ``target`` (per row: each target takes a source) or
+#: ``source`` (per column: each source takes a target; the paper's Fig. 5).
+DIRECTIONS = ("target", "source")
+
+
+@runtime_checkable
+class SelfAssigningMatcher(Protocol):
+    """Optional matcher capability: the matcher's rule decides the assignment itself.
+
+    ``matcher_assignment(similarity)`` gets the matrix the matcher returned for a problem
+    and returns the ``(n_target,)`` int assignment (-1 = unmatched), or None to leave it to
+    the configured assigner (e.g. an option that selects assigner-based behaviour).
+    """
+
+    def matcher_assignment(self, similarity: np.ndarray) -> np.ndarray | None:
+        """The matcher's own assignment from its ``S``, or None (the assigner decides)."""
+        ...
+
+
+@runtime_checkable
+class SourceAssigner(Protocol):
+    """Optional assigner capability: reading ``S`` per source column.
+
+    ``direction`` is ``"target"`` or ``"source"``; with ``"source"``, ``assign_sources(S)``
+    returns ``(n_source,)`` int: the target each source takes (-1 = none), and ``assign(S)``
+    still returns the ``(n_target,)`` projection (:func:`targets_from_sources`).
+    """
+
+    direction: str
+
+    def assign_sources(self, similarity: np.ndarray) -> np.ndarray:
+        """Per source, its target index or -1."""
+        ...
+
+
+def assign_problem(matcher: Any, assigner: Any, similarity: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The assignment of one problem, honouring the optional capabilities above.
+
+    1. A :class:`SelfAssigningMatcher` that returns an assignment wins (its rule is the
+       paper's, whatever the assigner);
+    2. else a :class:`SourceAssigner` with ``direction == "source"`` gives each source's target,
+       and its ``(n_target,)`` projection;
+    3. else ``assigner.assign(similarity)``.
+
+    Args:
+        matcher: the matcher that produced ``similarity``.
+        assigner: the configured assigner.
+        similarity: ``(n_target, n_source)``.
+
+    Returns:
+        ``(assignment, source_assignment)``: int64 ``(n_target,)`` and, in case 2 only,
+        int64 ``(n_source,)`` (else None). Score with
+        ``objm.metrics.score_problem(problem, assignment, source_assignment=...)``.
+
+    Raises:
+        DataError: an invalid similarity matrix or a wrong-shaped assignment.
+    """
+    s = np.asarray(similarity)
+    if isinstance(matcher, SelfAssigningMatcher):
+        own = matcher.matcher_assignment(s)
+        if own is not None:
+            return _checked(own, s.shape[0], s.shape[1], "the matcher's assignment"), None
+    if isinstance(assigner, SourceAssigner) and assigner.direction == "source":
+        by_source = _checked(assigner.assign_sources(s), s.shape[1], s.shape[0], "the assigner's source assignment")
+        return targets_from_sources(s, by_source), by_source
+    return np.asarray(assigner.assign(s)), None
+
+
+def _checked(values: Any, n: int, n_other: int, what: str) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)) \
+            or (arr.size and ((arr < -1) | (arr >= n_other)).any()):
+        raise DataError(f"{what} must be {n} integer(s) in -1..{n_other - 1}, got shape {arr.shape} "
+                        f"dtype {arr.dtype}")
+    return arr.astype(np.int64)
 
 
 def check_similarity(similarity: np.ndarray) -> np.ndarray:
@@ -106,6 +201,51 @@ def argmax_assignment(similarity: np.ndarray, threshold: float | None = None) ->
     if threshold is not None:
         best[s[np.arange(n_target), best] < threshold] = -1
     return best
+
+
+def argmax_by_source(similarity: np.ndarray, threshold: float | None = None) -> np.ndarray:
+    """Each source takes its most similar target (many-to-one: a target may get many sources).
+
+    The paper's Fig. 5 ("one target object matched to many source objects"). Ties go to the
+    lowest target index.
+
+    Args:
+        similarity: ``(n_target, n_source)`` scores.
+        threshold: if given, a source whose best score is below it gets ``-1``.
+
+    Returns:
+        int64 ``(n_source,)``: target index per source, ``-1`` = none (always ``-1`` when
+        there is no target).
+
+    Raises:
+        DataError: on an invalid similarity matrix.
+        ConfigError: on an invalid threshold.
+    """
+    s = check_similarity(similarity)
+    return argmax_assignment(s.T, threshold=threshold)
+
+
+def targets_from_sources(similarity: np.ndarray, by_source: np.ndarray) -> np.ndarray:
+    """The ``(n_target,)`` view of a per-source assignment.
+
+    Each target gets, of the sources that chose it, the one scoring highest with it (ties:
+    the lowest source index); a target no source chose gets ``-1``. This is what callers
+    that need a target→source map (the problem log, plots, the robot planner) receive.
+
+    Args:
+        similarity: ``(n_target, n_source)`` scores.
+        by_source: ``(n_source,)`` target per source, -1 = none.
+
+    Returns:
+        int64 ``(n_target,)``.
+    """
+    s = check_similarity(similarity)
+    out = np.full(s.shape[0], -1, dtype=np.int64)
+    best = np.full(s.shape[0], -np.inf)
+    for j, i in enumerate(np.asarray(by_source).tolist()):
+        if i >= 0 and s[i, j] > best[i]:
+            out[i], best[i] = j, s[i, j]
+    return out
 
 
 def hungarian_assignment(similarity: np.ndarray, threshold: float | None = None) -> np.ndarray:

@@ -15,6 +15,15 @@ Within a problem, target ``i`` is
 
 Targets with no valid partner are not counted at all: no matcher could get them
 right, so counting them would only shrink every matcher's score alike.
+
+Source direction (an argmax read per source, ``assigner.direction=source``, the paper's
+Fig. 5): the same definition with the roles swapped. Source ``j`` is *valid* if its identity
+is not None and equals the identity of at least one target, and *correct* if it is valid and
+the target it chose (``source_assignment[j] != -1``) has the same identity; accuracy = total
+correct sources / total valid sources, micro-averaged likewise. Each source makes exactly
+one choice, so "total possible correct matches" is the number of sources that have a
+partner, and a many-to-one answer (several sources on one target) is credited once per
+source that is right.
 """
 
 from __future__ import annotations
@@ -39,57 +48,76 @@ class ProblemScore:
         valid: number of targets that have at least one valid partner among the sources.
         per_target: for each target, True (correct), False (valid but wrong or
             unmatched) or None (not valid, not counted).
+        source_assignment: scored per source (the source direction): each source's target
+            index or -1; None when targets are counted.
+        per_source: with ``source_assignment``, for each source True / False / None as
+            ``per_target``; ``correct`` and ``valid`` then count sources.
     """
 
     correct: int
     valid: int
     per_target: list[bool | None]
+    source_assignment: list[int] | None = None
+    per_source: list[bool | None] | None = None
 
 
-def _check_assignment(problem: MatchingProblem, assignment: np.ndarray) -> np.ndarray:
+def _check_assignment(problem: MatchingProblem, assignment: np.ndarray, by_source: bool = False) -> np.ndarray:
     arr = np.asarray(assignment)
     n_target, n_source = len(problem.target), len(problem.source)
-    if arr.ndim != 1 or arr.shape[0] != n_target:
+    what, n_rows, n_cols, row, col = ("source_assignment", n_source, n_target, "source", "target") if by_source \
+        else ("assignment", n_target, n_source, "target", "source")
+    if arr.ndim != 1 or arr.shape[0] != n_rows:
         raise DataError(
-            f"problem {problem.id!r}: assignment has shape {arr.shape}, expected ({n_target},) "
-            "(one source index or -1 per target)"
+            f"problem {problem.id!r}: {what} has shape {arr.shape}, expected ({n_rows},) "
+            f"(one {col} index or -1 per {row})"
         )
     if arr.size == 0:
         return arr.astype(np.int64)
     if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
-        raise DataError(f"problem {problem.id!r}: assignment must hold integers, got dtype {arr.dtype}")
-    bad = (arr < -1) | (arr >= n_source)
+        raise DataError(f"problem {problem.id!r}: {what} must hold integers, got dtype {arr.dtype}")
+    bad = (arr < -1) | (arr >= n_cols)
     if bad.any():
         raise DataError(
-            f"problem {problem.id!r}: assignment value(s) {sorted(set(arr[bad].tolist()))} out of range; "
-            f"expected a source index in 0..{n_source - 1} or -1 (unmatched)"
+            f"problem {problem.id!r}: {what} value(s) {sorted(set(arr[bad].tolist()))} out of range; "
+            f"expected a {col} index in 0..{n_cols - 1} or -1 (unmatched)"
         )
     return arr.astype(np.int64)
 
 
-def score_problem(problem: MatchingProblem, assignment: np.ndarray) -> ProblemScore:
+def _outcomes(chooser_ids: list[str | None], chosen_ids: list[str | None], choice: list[int]) -> list[bool | None]:
+    """Per chooser: None (no partner among the chosen side), else whether its choice is right."""
+    present = {i for i in chosen_ids if i is not None}
+    return [None if ident is None or ident not in present else (j != -1 and chosen_ids[j] == ident)
+            for ident, j in zip(chooser_ids, choice)]
+
+
+def score_problem(problem: MatchingProblem, assignment: np.ndarray, *,
+                  source_assignment: np.ndarray | None = None) -> ProblemScore:
     """Count the correct and the possible correct matches of one problem.
 
     Args:
         problem: the matching problem (its ``match_by`` decides what "same" means).
         assignment: ``(n_target,)`` int, source index per target or ``-1``.
+        source_assignment: optional ``(n_source,)`` int, target index per source or ``-1``
+            (an assigner read per source); if given, ``correct`` and ``valid`` count sources
+            (see the module docstring) and ``per_target`` still describes ``assignment``.
 
     Returns:
         The :class:`ProblemScore`.
 
     Raises:
-        DataError: if the assignment's shape, dtype or values do not fit the problem.
+        DataError: if an assignment's shape, dtype or values do not fit the problem.
     """
     assign = _check_assignment(problem, assignment)
     source_ids = [problem.identity(c) for c in problem.source]
-    present = {i for i in source_ids if i is not None}
-    per_target: list[bool | None] = []
-    for crop, j in zip(problem.target, assign.tolist()):
-        ident = problem.identity(crop)
-        if ident is None or ident not in present:
-            per_target.append(None)
-        else:
-            per_target.append(j != -1 and source_ids[j] == ident)
+    target_ids = [problem.identity(c) for c in problem.target]
+    per_target = _outcomes(target_ids, source_ids, assign.tolist())
+    if source_assignment is not None:
+        by_source = _check_assignment(problem, source_assignment, by_source=True).tolist()
+        per_source = _outcomes(source_ids, target_ids, by_source)
+        return ProblemScore(correct=sum(1 for t in per_source if t is True),
+                            valid=sum(1 for t in per_source if t is not None), per_target=per_target,
+                            source_assignment=[int(v) for v in by_source], per_source=per_source)
     correct = sum(1 for t in per_target if t is True)
     valid = sum(1 for t in per_target if t is not None)
     return ProblemScore(correct=correct, valid=valid, per_target=per_target)

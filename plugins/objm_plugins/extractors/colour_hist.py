@@ -1,9 +1,13 @@
-"""ColourHist features: concatenated hue and saturation histograms of an object's pixels.
+"""ColourHist features: concatenated hue and saturation histograms of a crop's pixels.
 
-The paper's ColourHist baseline compares objects by colour alone. The histograms
-are taken over the mask's pixels only: the background inside a crop's box (table,
-neighbouring objects) is not the object's colour and would make two crops of
-the same object on different tables look different.
+The paper's ColourHist baseline compares objects by colour alone, with histograms
+computed over "all pixels in an image": the crop, background included, as its CNN and
+CLIP baselines see it (``pixels="crop"``, the default). ``pixels="mask"`` (objm's variant
+before issue 12) takes only the mask's pixels, so the background inside the box (table,
+neighbouring objects) does not enter.
+
+Bin counts are not stated in the paper; objm's choice, 30 hue bins and 32 saturation
+bins, is explained in :class:`ColourHistExtractor`.
 """
 
 from __future__ import annotations
@@ -16,7 +20,10 @@ import numpy as np
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
 
-__all__ = ["ColourHistExtractor", "HUE_LEVELS", "SATURATION_LEVELS"]
+__all__ = ["ColourHistExtractor", "HUE_LEVELS", "SATURATION_LEVELS", "PIXELS"]
+
+#: Accepted values of ``pixels``: the whole ``crop`` (the paper's) or the ``mask``'s pixels only.
+PIXELS = ("crop", "mask")
 
 #: OpenCV's uint8 RGB→HSV gives H in [0, 180) (degrees / 2) and S in [0, 256).
 HUE_LEVELS = 180
@@ -33,13 +40,14 @@ def _check_bins(value: int, name: str, levels: int) -> int:
 
 
 class ColourHistExtractor:
-    """Hue and saturation histograms over the object's (masked) pixels.
+    """Hue and saturation histograms over a crop's pixels (all of them, or the mask's).
 
     Each crop's image is converted with OpenCV's ``COLOR_RGB2HSV`` (uint8: H in
-    [0, 180), S in [0, 256)). The hue and saturation values of the pixels where
-    ``crop.mask`` is True are binned into equal-width bins, each histogram is
-    divided by the number of object pixels (so it sums to 1 and a large and a small
-    crop of the same object compare alike), and the two are concatenated, hue first.
+    [0, 180), S in [0, 256)). The hue and saturation values of the counted pixels
+    (every pixel of the crop with ``pixels="crop"``; those where ``crop.mask`` is True
+    with ``pixels="mask"``) are binned into equal-width bins (bin ``value * bins //
+    levels``), each histogram is divided by the number of counted pixels (so it sums to 1
+    and a large and a small crop compare alike), and the two are concatenated, hue first.
 
     Value (brightness) is left out, as in the paper: it depends mostly on
     lighting, not on the object.
@@ -55,13 +63,21 @@ class ColourHistExtractor:
             hue is unreliable) from vivid ones, with finer steps than hue because
             saturation varies smoothly over an object.
 
+        pixels: ``crop`` (default: every pixel of the crop, the paper's "all pixels in an
+            image") or ``mask`` (only the object's pixels).
+
     Raises:
-        ConfigError: if a bin count is not an integer within the channel's range.
+        ConfigError: if a bin count is not an integer within the channel's range, or
+            ``pixels`` is unknown.
     """
 
-    def __init__(self, hue_bins: int = 30, saturation_bins: int = 32) -> None:
+    def __init__(self, hue_bins: int = 30, saturation_bins: int = 32, pixels: str = "crop") -> None:
         self.hue_bins = _check_bins(hue_bins, "hue_bins", HUE_LEVELS)
         self.saturation_bins = _check_bins(saturation_bins, "saturation_bins", SATURATION_LEVELS)
+        if pixels not in PIXELS:
+            raise ConfigError(f"pixels must be 'crop' (every pixel of the crop, the paper's) or 'mask' (the object's "
+                              f"pixels only), got {pixels!r}", hint="e.g. matcher.pixels=mask")
+        self.pixels = pixels
 
     @property
     def dim(self) -> int:
@@ -78,7 +94,7 @@ class ColourHistExtractor:
             ``(len(crops), hue_bins + saturation_bins)`` float32; each half sums to 1.
 
         Raises:
-            DataError: if a crop's mask is empty (the crop's key is named).
+            DataError: with ``pixels="mask"``, if a crop's mask is empty (the crop's key is named).
         """
         out = np.zeros((len(crops), self.dim), dtype=np.float32)
         for i, crop in enumerate(crops):
@@ -87,14 +103,18 @@ class ColourHistExtractor:
 
     def _encode_one(self, crop: Crop) -> np.ndarray:
         mask = np.asarray(crop.mask, dtype=bool)
+        if self.pixels == "crop":
+            mask = np.ones(mask.shape, dtype=bool)
         n = int(mask.sum())
+        if n == 0 and self.pixels == "crop":
+            raise DataError(f"crop {crop.key!r}: empty image (0 pixels), no colour histogram to build")
         if n == 0:
             raise DataError(
                 f"crop {crop.key!r}: empty mask, no object pixels to build a colour histogram from "
                 "(drop the crop or fix its segmentation)"
             )
         hsv = cv2.cvtColor(np.ascontiguousarray(crop.image, dtype=np.uint8), cv2.COLOR_RGB2HSV)
-        pixels = hsv[mask].astype(np.int64)  # (n, 3): background pixels never enter
+        pixels = hsv[mask].astype(np.int64)  # (n, 3): with pixels="mask", background pixels never enter
         # Integer binning (value * bins // levels) gives exact, equal-width bins with
         # no floating-point edge cases at bin boundaries (cv2.calcHist's float edges
         # can move a boundary pixel between bins).

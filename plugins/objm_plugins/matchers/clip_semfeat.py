@@ -3,10 +3,27 @@
 ``v = F(Φ_v, X)`` (CLIP image embeddings), ``s = F(Φ_s, Y)`` (one text feature per label:
 the normalised mean of its prompts' embeddings), ``C = v sᵀ`` and ``S = C_t C_sᵀ``.
 
-- ``labels: present`` (CLIP-SemFeat-N): ``Y`` are the labels of the objects present,
-  i.e. the *ground-truth* labels of the target crops, as in the paper;
+- ``labels: present`` (CLIP-SemFeat-N): ``Y`` are the *ground-truth* labels of the objects
+  present. The paper says this two ways, and ``present`` chooses:
+
+  - ``present: both`` (default): "the objects known to be present in both scenes" (the
+    results section, the experiment behind Table I): the target crops' labels that are also
+    among the source crops' labels, in the targets' first-seen order;
+  - ``present: target``: "the labels present in the target image" (the method section): every
+    target crop's label.
+
+  They differ where a target object is absent from the source scene (APC Hard/Hardest, sim
+  hard/hardest with occlusion); in N-way problems with the same labels on both sides they
+  are equal. A crop with no label (a segment with no object behind it, e.g. a real
+  segmenter's spurious region) contributes no label but takes part in ``S`` like any crop
+  (its semantic features over ``Y``); only when no label is known at all (``Y`` empty) are the
+  K labels used (with none either: a one-line ``DataError``, never a silently flat ``S``).
 - ``labels: all`` (CLIP-SemFeat-K): ``Y`` are all K labels of the dataset (the problem's
   ``labels``).
+
+``stats()`` (``matcher_stats`` in results.json) records the label set used
+(``label_set``: ``present/both``, ``present/target`` or ``all``) and how many problems fell
+back to the K labels.
 
 Prompts come from the configured prompt set (``prompts`` group; default the template
 "A picture of a {}"). Label features are computed once per (model, weights, prompts):
@@ -27,10 +44,13 @@ from objm.similarity import l2_normalise, label_text_features, semantic_similari
 from objm.types import Crop, MatchingProblem
 from objm_plugins.matchers.visual import _STEP_BYTES, EmbeddingMatcher, build_extractor
 
-__all__ = ["ClipSemFeatMatcher", "LABEL_SETS", "make_prompt_set"]
+__all__ = ["ClipSemFeatMatcher", "LABEL_SETS", "PRESENT_SETS", "make_prompt_set"]
 
 #: Accepted values of ``labels``: ``present`` (-N) and ``all`` (-K).
 LABEL_SETS = ("present", "all")
+#: Accepted values of ``present`` (which labels -N calls present): ``both`` scenes' (the
+#: paper's Table I experiment) or the ``target``'s (the paper's method section).
+PRESENT_SETS = ("both", "target")
 
 
 def make_prompt_set(config: dict[str, Any] | str | None) -> Any:
@@ -71,7 +91,9 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
     Args:
         model: open_clip architecture, ``hf-hub:org/repo`` or ``local-dir:/path``.
         pretrained: open_clip pretrained tag (the paper's: ``openai``).
-        labels: ``present`` (-N: the target crops' ground-truth labels) or ``all`` (-K).
+        labels: ``present`` (-N: ground-truth labels of the objects present) or ``all`` (-K).
+        present: with ``labels=present``, ``both`` (default: labels of targets that a source
+            also has, the paper's Table I) or ``target`` (every target's label, the method section).
         prompts: the prompt-set config (``prompts`` group); None = "A picture of a {}".
         normalise_semantic: L2-normalise each ``C`` row before ``S = C_t C_sᵀ`` (an
             ablation; the paper does not).
@@ -90,28 +112,32 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
     """
 
     def __init__(self, model: str = "ViT-B-32", pretrained: str | None = "openai", labels: str = "present",
-                 prompts: dict[str, Any] | str | None = None, normalise_semantic: bool = False,
-                 weights: str | None = None, allow_random_weights: bool = False, device: str = "auto",
-                 batch_size: int = 64, num_workers: int | None = None, precision: str = "auto",
-                 background: str = "keep", cache: bool = True) -> None:
+                 present: str = "both", prompts: dict[str, Any] | str | None = None,
+                 normalise_semantic: bool = False, weights: str | None = None, allow_random_weights: bool = False,
+                 device: str = "auto", batch_size: int = 64, num_workers: int | None = None,
+                 precision: str = "auto", background: str = "keep", cache: bool = True) -> None:
         from objm_plugins.extractors.clip import ClipExtractor
 
-        self._check_labels(labels)
+        self._check_labels(labels, present)
         prompt_set = make_prompt_set(prompts)
         extractor = build_extractor(ClipExtractor, {"model": model, "pretrained": pretrained}, dict(
             weights=weights, allow_random_weights=allow_random_weights, device=device, batch_size=batch_size,
             num_workers=num_workers, precision=precision, background=background))
-        self._setup(extractor, labels, prompt_set, normalise_semantic, cache)
+        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present)
 
     @staticmethod
-    def _check_labels(labels: str) -> None:
+    def _check_labels(labels: str, present: str = "both") -> None:
         if labels not in LABEL_SETS:
             raise ConfigError(f"labels must be 'present' (-N) or 'all' (-K), got {labels!r}",
                               hint="e.g. matcher.labels=all")
+        if present not in PRESENT_SETS:
+            raise ConfigError(f"present must be 'both' (labels of objects in both scenes, the paper's Table I) or "
+                              f"'target' (the target's labels), got {present!r}", hint="e.g. matcher.present=target")
 
     @classmethod
     def from_extractor(cls, extractor: Any, labels: str = "present", prompts: Any = None,
-                       normalise_semantic: bool = False, cache: bool = True) -> "ClipSemFeatMatcher":
+                       normalise_semantic: bool = False, cache: bool = True, present: str = "both",
+                       **options: Any) -> "ClipSemFeatMatcher":
         """The matcher over any extractor with ``encode_images`` and ``encode_texts`` (a CLIP-like model).
 
         Args:
@@ -120,15 +146,20 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
             prompts: a prompt-set config, name, or an object with ``prompts(label)``; None = the template.
             normalise_semantic: see the class.
             cache: embed through the on-disk embedding cache.
+            present: see the class.
+            options: a subclass's own options (CLIP-Discrete's ``rule``).
         """
-        cls._check_labels(labels)
+        cls._check_labels(labels, present)
         self = cls.__new__(cls)
         prompt_set = prompts if hasattr(prompts, "prompts") else make_prompt_set(prompts)
-        self._setup(extractor, labels, prompt_set, normalise_semantic, cache)
+        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, **options)
         return self
 
-    def _setup(self, extractor: Any, labels: str, prompt_set: Any, normalise_semantic: bool, cache: bool) -> None:
+    def _setup(self, extractor: Any, labels: str, prompt_set: Any, normalise_semantic: bool, cache: bool,
+               present: str = "both") -> None:
         self.labels = labels
+        self.present = present
+        self._fallbacks = 0  # problems whose -N label set was empty (the K labels were used)
         self.normalise_semantic = bool(normalise_semantic)
         self.prompt_set = prompt_set
         super().__init__(extractor, cache=cache)
@@ -180,22 +211,44 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
                 self._label_features[lab] = feat
         return np.stack([self._label_features[lab] for lab in labels])
 
-    def problem_labels(self, target: Sequence[Crop], labels: Sequence[str]) -> list[str]:
-        """``Y``: the target crops' labels (-N, first-seen order) or the dataset's K labels (-K).
+    def problem_labels(self, target: Sequence[Crop], labels: Sequence[str],
+                       source: Sequence[Crop] | None = None) -> list[str]:
+        """``Y`` of one problem (see the module docstring).
+
+        -N: the labelled targets' labels in first-seen order; with ``present=both`` only those a
+        source crop also has (``source`` None: no filtering). Unlabelled crops add nothing. An
+        empty -N set falls back to the K labels (``labels``). -K: ``labels``.
 
         Raises:
-            DataError: -N with a target crop that has no label, or -K with no labels.
+            DataError: -K with no labels, or -N with no label known at all (none among the
+                crops, none in ``labels``).
         """
         if self.labels == "all":
             if not labels:
                 raise DataError("the problem lists no labels: CLIP-SemFeat-K (labels=all) needs the dataset's labels",
                                 hint="use matcher.labels=present")
             return list(dict.fromkeys(labels))
-        missing = [c.key for c in target if c.label is None]
-        if missing:
-            raise DataError(f"target crop {missing[0]!r} has no label: labels=present (-N) uses the target objects' "
-                            "ground-truth labels", hint="use matcher.labels=all (-K) for unlabelled targets")
-        return list(dict.fromkeys(c.label for c in target))  # type: ignore[misc]
+        found = self._present_labels(target, source) or list(dict.fromkeys(labels))
+        if not found:
+            key = target[0].key if target else "(none)"
+            raise DataError(f"no label is known for target crop {key!r}: labels=present (-N) uses the labels of the "
+                            "objects present and, when none has one, the dataset's labels, and there are none",
+                            hint="give the crops labels, or list the dataset's labels for matcher.labels=all")
+        return found
+
+    def _present_labels(self, target: Sequence[Crop], source: Sequence[Crop] | None) -> list[str]:
+        """-N's own label set (no fallback): possibly empty."""
+        found = [c.label for c in target if c.label is not None]
+        if self.present == "both" and source is not None:
+            in_source = {c.label for c in source if c.label is not None}
+            found = [lab for lab in found if lab in in_source]
+        return list(dict.fromkeys(found))
+
+    def _labels_counted(self, target: Sequence[Crop], labels: Sequence[str], source: Sequence[Crop]) -> list[str]:
+        """:meth:`problem_labels`, counting -N's fallbacks to the K labels (``stats()``)."""
+        if self.labels == "present" and not self._present_labels(target, source):
+            self._fallbacks += 1
+        return self.problem_labels(target, labels, source)
 
     def prepare(self, crops: Sequence[Crop]) -> None:
         """Embed a chunk's crops, and the text features of their labels (all -N needs).
@@ -208,7 +261,9 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
-        out.update(texts_embedded=self._texts.embedded, text_cache_hits=self._texts.hits)
+        out.update(texts_embedded=self._texts.embedded, text_cache_hits=self._texts.hits,
+                   label_set=f"present/{self.present}" if self.labels == "present" else "all",
+                   label_set_fallbacks=self._fallbacks)
         return out
 
     # --- similarity -----------------------------------------------------------------------------
@@ -224,8 +279,10 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         Returns:
             ``(len(target), len(source))`` float32.
         """
-        s = self.label_features(self.problem_labels(target, labels))
-        return semantic_similarity(self.features(source), self.features(target), s,
+        if not target or not source:  # nothing to compare (e.g. every object below min_area)
+            return np.zeros((len(target), len(source)), dtype=np.float32)
+        y = self._labels_counted(target, labels, source)
+        return semantic_similarity(self.features(source), self.features(target), self.label_features(y),
                                    normalise_semantic=self.normalise_semantic)
 
     def similarity_many(self, problems: Sequence[MatchingProblem]) -> list[np.ndarray]:
@@ -236,24 +293,25 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
             One ``(n_target, n_source)`` float32 matrix per problem; equal to :meth:`similarity`
             up to float rounding.
         """
-        feats, row, groups = self._grouped_rows(problems)
+        feats, _, groups = self._grouped_rows(problems)
         col: dict[str, int] = {}
         if self.labels == "present":
-            # -N: a problem's columns are its targets' labels, i.e. a gather by target row
-            # (problems whose targets repeat a label take the per-problem path below).
-            labels_of: list[list[str]] = []
-            label_of_row = np.full(len(feats), -1, dtype=np.int64)
-            for p in problems:
-                for c in p.target:
-                    if c.label is None:
-                        self.problem_labels(p.target, p.labels)  # raises the one-line DataError
-                    label_of_row[row[c.key]] = col.setdefault(c.label, len(col))
+            # -N: a problem's columns are its own label set Y (at most n_t labels), padded to
+            # n_t with zero-weighted columns; a zero column adds nothing to C_t C_sᵀ nor to a
+            # row norm, so this is exactly S over Y. Problems with an empty Y (the K-label
+            # fallback) take the per-problem path below.
+            labels_of = [self._present_labels(p.target, p.source) for p in problems]
+            for labs in labels_of:
+                for lab in labs:
+                    col.setdefault(lab, len(col))
         else:
             labels_of = self._problem_label_lists(problems)
             for labs in {id(labs): labs for labs in labels_of}.values():  # each distinct list once
                 for lab in labs:
                     col.setdefault(lab, len(col))
         union = list(col)
+        if not union:  # no problem has a label of its own (-N): each takes the per-problem fallback
+            return [self.similarity(p.source, p.target, p.labels) for p in problems]
         s_all = l2_normalise(self.label_features(union))
         remap = None
         if len(feats) > sum(t.size + s.size for _, t, s in groups):
@@ -265,16 +323,23 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         out: list[np.ndarray] = [np.zeros((0, 0), np.float32)] * len(problems)
         for members, t_idx, s_idx in groups:
             n_t, n_s = t_idx.shape[1], s_idx.shape[1]
+            weight = None
             if self.labels == "present":
-                cols = label_of_row[t_idx]  # (P, n_t)
-                ordered = np.sort(cols, axis=1)
-                distinct = ~(ordered[:, 1:] == ordered[:, :-1]).any(axis=1)
-                for j in np.flatnonzero(~distinct):
-                    p = problems[members[j]]
-                    out[members[j]] = self.similarity(p.source, p.target, p.labels)
-                keep = np.flatnonzero(distinct)
-                members, t_idx, s_idx, cols = [members[j] for j in keep], t_idx[keep], s_idx[keep], cols[keep]
-                cols = cols[:, None, :]
+                cols = np.zeros((len(members), n_t), dtype=np.int64)
+                weight = np.zeros((len(members), 1, n_t), dtype=np.float32)
+                fits = []
+                for j, i in enumerate(members):
+                    labs = labels_of[i]
+                    if not labs:
+                        p = problems[i]
+                        out[i] = self.similarity(p.source, p.target, p.labels)
+                        continue
+                    cols[j, :len(labs)] = [col[lab] for lab in labs]
+                    weight[j, 0, :len(labs)] = 1.0
+                    fits.append(j)
+                keep = np.asarray(fits, dtype=np.int64)
+                members, t_idx, s_idx = [members[j] for j in keep], t_idx[keep], s_idx[keep]
+                cols, weight = cols[keep][:, None, :], weight[keep]
             if remap is not None:
                 t_idx, s_idx = np.searchsorted(remap, t_idx), np.searchsorted(remap, s_idx)
             if self.labels != "present":
@@ -287,9 +352,9 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
                     self._many_all(c_full, col, labels_of, members[a:a + step], t_idx[a:a + step],
                                    s_idx[a:a + step], out)
                     continue
-                c = cols[a:a + step]
-                stacked = self._products(c_full[t_idx[a:a + step][:, :, None], c],
-                                         c_full[s_idx[a:a + step][:, :, None], c])
+                c, w = cols[a:a + step], weight[a:a + step]
+                stacked = self._products(c_full[t_idx[a:a + step][:, :, None], c] * w,
+                                         c_full[s_idx[a:a + step][:, :, None], c] * w)
                 for n, i in enumerate(members[a:a + step]):
                     out[i] = stacked[n]
         return out
