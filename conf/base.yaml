@@ -22,6 +22,13 @@ chunk_size: 256
 # `objm run -m shard=0/4,1/4,2/4,3/4`; `objm report` merges the shards into exactly the
 # unsharded numbers. Other shards' problems are never built. null = every problem.
 shard: null
+# The paper's choices that belong to one matcher each (README "Fidelity"). The matchers'
+# configs read them from here, so a preset (experiment=table1_apc, …) can pin them for every
+# matcher of a sweep; `matcher.<key>=…` on the command line still wins for one run.
+fidelity:
+  clip_discrete_rule: paper  # CLIP-Discrete: paper = same predicted label is a match; hungarian = objm's tie-break + assigner
+  semfeat_present: both  # CLIP-SemFeat-N / -Discrete labels: both = present in both scenes (Table I); target = the target's
+  colour_hist_pixels: crop  # ColourHist: crop = "all pixels in an image" (the paper); mask = the object's pixels only
 # Write PNGs into the run directory's plots/: the match visualisation and the similarity heat
 # map of the first `plot_problems` problems this run scores, and of `plot_problem` (an id such
 # as sim:000042, rebuilt if an earlier run already scored it). Changing these three knobs

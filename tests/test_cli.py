@@ -277,7 +277,7 @@ def test_run_unknown_parameter_added_with_plus(cli, toy_plugins, tmp_path):
                        f"hydra.run.dir={tmp_path / 'run'}")
     line = assert_one_line_error(code, err)
     assert "matcher 'colour_hist' has no parameter(s) nope" in line
-    assert "its parameters are: hue_bins, saturation_bins" in line
+    assert "its parameters are: hue_bins, pixels, saturation_bins" in line
     assert not (tmp_path / "run" / "results.json").exists()
 
 

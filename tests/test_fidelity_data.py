@@ -275,3 +275,29 @@ def test_a_sweep_over_square_gives_two_report_rows_named_by_the_option(tmp_path)
     console = Console(width=120, record=True)
     console.print(to_rich(table))
     assert "colour_hist [dataset.square=False]" in console.export_text()  # not eaten as rich markup
+
+
+PAPER_FIDELITY = {"clip_discrete_rule": "paper", "semfeat_present": "both", "colour_hist_pixels": "crop"}
+
+
+@pytest.mark.parametrize("command,name", [("run", "table1_apc"), ("run", "table1_lvis"), ("rearrange", "table3_sim")])
+def test_presets_pin_the_matchers_own_paper_choices_for_every_matcher(command, name):
+    from omegaconf import OmegaConf
+
+    from objm.yaml_strict import load_yaml
+
+    # The preset file itself names the choices (not only base.yaml's defaults) ...
+    raw = load_yaml(Path(__file__).resolve().parents[1] / "conf" / "experiment" / f"{name}.yaml")
+    assert raw["fidelity"] == PAPER_FIDELITY
+    # ... and every matcher of a sweep reads them.
+    expected = {"clip_discrete": {"rule": "paper", "present": "both"}, "clip_semfeat": {"present": "both"},
+                "colour_hist": {"pixels": "crop"}}
+    for matcher, keys in expected.items():
+        cfg = _compose(command, [f"experiment={name}", f"matcher={matcher}"])
+        resolved = OmegaConf.to_container(cfg.matcher, resolve=True)
+        assert {k: resolved[k] for k in keys} == keys
+    # A deviation is explicit: through the block, or one matcher's own key.
+    cfg = _compose(command, [f"experiment={name}", "matcher=clip_discrete", "fidelity.clip_discrete_rule=hungarian"])
+    assert OmegaConf.to_container(cfg.matcher, resolve=True)["rule"] == "hungarian"
+    cfg = _compose(command, [f"experiment={name}", "matcher=colour_hist", "matcher.pixels=mask"])
+    assert cfg.matcher.pixels == "mask"

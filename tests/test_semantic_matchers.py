@@ -143,6 +143,18 @@ TINY_OVERRIDES = {"clip_visual": [f"matcher.model={TINY_CLIP}", "matcher.pretrai
                   "visual": [f"matcher.extractor.model={TINY_TIMM}"]}
 
 
+def fidelity_default(value):
+    """A matcher key read from base.yaml's fidelity block: its fallback, checked equal to base.yaml's value."""
+    import re
+
+    m = re.fullmatch(r"\$\{oc\.select:fidelity\.(\w+),(\w+)\}", str(value))
+    if m is None:
+        return value
+    base = yaml.safe_load((REPO / "conf" / "base.yaml").read_text())
+    assert base["fidelity"][m.group(1)] == m.group(2), f"base.yaml fidelity.{m.group(1)} differs from the fallback"
+    return m.group(2)
+
+
 @pytest.mark.parametrize("name", MODEL_MATCHERS)
 def test_config_file_lists_every_constructor_keyword(name):
     import inspect
@@ -154,6 +166,7 @@ def test_config_file_lists_every_constructor_keyword(name):
     assert data["device"] == "${device}" and data["allow_random_weights"] is False and data["cache"] is True
     for key, value in data.items():
         if key not in ("_name_", "device", "prompts", "extractor"):
+            value = fidelity_default(value)
             assert value == params[key].default, f"{name}.yaml: {key} differs from the constructor default"
 
 

@@ -313,10 +313,22 @@ def test_config_files_match_entry_points_and_constructors(group, rel):
             assert " # " in line, f"{rel}: no comment on {line!r}"
     # Interpolated knobs (random's seed: ${seed}) are resolved by Hydra; elsewhere
     # the YAML repeats the constructor default, so a plugin without YAML behaves alike.
-    kwargs = {k: (0 if v == "${seed}" else v) for k, v in kwargs.items()}
+    kwargs = {k: (0 if v == "${seed}" else fidelity_fallback(v)) for k, v in kwargs.items()}
     for k, v in kwargs.items():
         assert v == params[k].default, f"{rel}: {k} differs from the constructor default"
     cls(**kwargs)
+
+
+def fidelity_fallback(value):
+    """``${oc.select:fidelity.KEY,DEFAULT}`` (a paper choice from base.yaml): DEFAULT, equal to base.yaml's."""
+    import re
+
+    m = re.fullmatch(r"\$\{oc\.select:fidelity\.(\w+),(\w+)\}", str(value))
+    if m is None:
+        return value
+    base = yaml.safe_load((ROOT / "conf" / "base.yaml").read_text())
+    assert base["fidelity"][m.group(1)] == m.group(2)
+    return m.group(2)
 
 
 def test_random_config_uses_top_level_seed():

@@ -13,10 +13,10 @@
 #   objm report outputs/run-multirun/DATE1 outputs/run-multirun/DATE2
 #
 # The paper's choices are set here explicitly (FIDELITY in README.md), so that a changed default can
-# never change this preset silently. Only keys every option of their group has are set (a preset key
-# that the chosen plugin lacks would fail, e.g. a matcher option under `-m matcher=...`): the
-# matchers' own paper choices are their defaults in conf/matcher/*.yaml, pinned by
-# tests/test_fidelity_data.py.
+# never change this preset silently: the dataset, crop, prompt and assigner keys below, and the
+# matchers' own choices through the `fidelity` block that conf/matcher/*.yaml read (a matcher key
+# itself cannot be set here: it would fail for the other matchers of a `-m matcher=...` sweep).
+# tests/test_fidelity_data.py and tests/test_fidelity_matchers.py pin the composed preset.
 defaults:
   - override /dataset: apc
   - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
@@ -33,6 +33,11 @@ dataset:
   square: false  # crop geometry: the box as is, then the model's resize + centre crop (paper silent)
 prompts:
   clean_labels: false  # the product names as written, "crayola_24_ct" (Table II: "exact same wording")
+
+fidelity:  # the matchers' paper choices, pinned for every matcher of the sweep (base.yaml)
+  clip_discrete_rule: paper  # "takes same-labelled crops as matched"
+  semfeat_present: both  # "the objects known to be present in both scenes"
+  colour_hist_pixels: crop  # histograms over "all pixels in an image"
 
 hydra:
   sweeper:

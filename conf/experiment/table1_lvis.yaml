@@ -13,8 +13,8 @@
 #   objm report outputs/run-multirun/DATE
 #
 # The paper's choices are set here explicitly (FIDELITY in README.md), so that a changed default can
-# never change this preset silently; only keys every option of their group has (the matchers' own
-# paper choices are their defaults in conf/matcher/*.yaml, pinned by tests/test_fidelity_data.py).
+# never change this preset silently: prompt and assigner keys below, and the matchers' own choices
+# through the `fidelity` block that conf/matcher/*.yaml read. tests/test_fidelity_data.py pins it.
 defaults:
   - override /dataset: lvis
   - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
@@ -27,6 +27,11 @@ n_way: 8
 # so that the sweep also runs on another dataset (dataset=… on the command line).
 prompts:
   clean_labels: true  # LVIS names as words: "bow_(weapon)" -> "bow" (paper silent; objm's choice)
+
+fidelity:  # the matchers' paper choices, pinned for every matcher of the sweep (base.yaml)
+  clip_discrete_rule: paper  # "takes same-labelled crops as matched"
+  semfeat_present: both  # "the objects known to be present in both scenes"
+  colour_hist_pixels: crop  # histograms over "all pixels in an image"
 
 hydra:
   sweeper:

@@ -6,9 +6,9 @@
 # the sweep ends with Table III, one row per matcher. The current scenes keep the paper's
 # "occasional occlusion, no dense clutter" through scene.occlusion (rearrange.yaml's default).
 #
-# The paper's choices are set explicitly (FIDELITY in README.md); only keys every option of their
-# group has (the segmenters all crop with padding/background; the matchers' own paper choices are
-# their defaults in conf/matcher/*.yaml, pinned by tests/test_fidelity_data.py).
+# The paper's choices are set explicitly (FIDELITY in README.md): prompt, crop and assigner keys below
+# (only keys every option of their group has: the segmenters all crop with padding/background), and
+# the matchers' own choices through the `fidelity` block that conf/matcher/*.yaml read.
 defaults:
   - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
   - override /prompts: template  # "A picture of a {}" with each object's name
@@ -21,6 +21,11 @@ scene:
   n_objects: [2, 10]
   rearrangements_per_goal: 3
 episodes: 60
+fidelity:  # the matchers' paper choices, pinned for every matcher of the sweep (base.yaml)
+  clip_discrete_rule: paper  # "takes same-labelled crops as matched"
+  semfeat_present: both  # "the objects known to be present in both scenes"
+  colour_hist_pixels: crop  # histograms over "all pixels in an image"
+
 hydra:
   sweeper:
     params:
