@@ -43,9 +43,9 @@ def main() -> None:
     parser.add_argument("--device", default="auto")
     args = parser.parse_args()
 
-    from objm.assignment import hungarian_assignment
-    from objm.metrics import score_problem
-    from objm.similarity import semantic_similarity
+    from objm.method.assignment import hungarian_assignment
+    from objm.method.metrics import score_problem
+    from objm.method.similarity import semantic_similarity
     from objm_plugins.extractors.clip import ClipExtractor
     from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher
 

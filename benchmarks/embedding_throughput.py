@@ -36,7 +36,7 @@ def main() -> None:
     import open_clip
     import torch
 
-    from objm.devices import resolve_device, resolve_dtype
+    from objm.embedding.devices import resolve_device, resolve_dtype
     from objm_plugins.extractors._torch_base import crop_to_pil
     from objm_plugins.extractors.clip import ClipExtractor
     from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher

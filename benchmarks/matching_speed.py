@@ -85,8 +85,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
     args = parser.parse_args()
 
-    from objm.assignment import hungarian_assignment
-    from objm.metrics import score_problem
+    from objm.method.assignment import hungarian_assignment
+    from objm.method.metrics import score_problem
     from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher
     from objm_plugins.matchers.visual import EmbeddingMatcher, VisualMatcher
 

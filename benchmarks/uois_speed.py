@@ -50,7 +50,7 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from objm.devices import describe_device, resolve_device
+    from objm.embedding.devices import describe_device, resolve_device
     from objm_plugins.segmenters.uois import UOISSegmenter, camera_xyz
     from objm_plugins.segmenters.uois_cluster import GaussianMeanShift
     from objm_plugins.segmenters.uois_networks import build_dsn, build_rrn

@@ -11,6 +11,11 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+# Shared test helpers (tiny models, a local HTTP server, dataset fixtures) import by name.
+for _folder in ("helpers", "unit", "integration", "e2e"):
+    if str(TESTS / _folder) not in sys.path:
+        sys.path.insert(0, str(TESTS / _folder))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -16,7 +16,7 @@
 # never change this preset silently: the dataset, crop, prompt and assigner keys below, and the
 # matchers' own choices through the `fidelity` block that conf/matcher/*.yaml read (a matcher key
 # itself cannot be set here: it would fail for the other matchers of a `-m matcher=...` sweep).
-# tests/test_fidelity_data.py and tests/test_fidelity_matchers.py pin the composed preset.
+# tests/unit/test_fidelity_data.py and tests/integration/test_fidelity_matchers.py pin the composed preset.
 defaults:
   - override /dataset: apc
   - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)

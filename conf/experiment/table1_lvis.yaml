@@ -14,7 +14,7 @@
 #
 # The paper's choices are set here explicitly (FIDELITY in README.md), so that a changed default can
 # never change this preset silently: prompt and assigner keys below, and the matchers' own choices
-# through the `fidelity` block that conf/matcher/*.yaml read. tests/test_fidelity_data.py pins it.
+# through the `fidelity` block that conf/matcher/*.yaml read. tests/unit/test_fidelity_data.py pins it.
 defaults:
   - override /dataset: lvis
   - override /assigner: hungarian  # one-to-one assignment from S (targets x sources)
@@ -23,7 +23,7 @@ defaults:
 n_problems: 20000
 n_way: 8
 # The LVIS rules and crop geometry (min_area 1024 = 32^2, padding 0.1, background keep, square false)
-# are conf/dataset/lvis.yaml's defaults, pinned by tests/test_fidelity_data.py: no dataset keys here,
+# are conf/dataset/lvis.yaml's defaults, pinned by tests/unit/test_fidelity_data.py: no dataset keys here,
 # so that the sweep also runs on another dataset (dataset=… on the command line).
 prompts:
   clean_labels: true  # LVIS names as words: "bow_(weapon)" -> "bow" (paper silent; objm's choice)

@@ -17,7 +17,7 @@
 #
 # The paper's choices are set explicitly (FIDELITY in README.md): name cleaning here, the crop
 # geometry below; each row's templates and descriptions are in its own conf/prompts/<row>.yaml
-# (a preset key must exist in every prompt set of the sweep). tests/test_fidelity_data.py pins the
+# (a preset key must exist in every prompt set of the sweep). tests/unit/test_fidelity_data.py pins the
 # composed rows, so a changed default cannot change them silently.
 defaults:
   - override /dataset: apc

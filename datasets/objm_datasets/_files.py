@@ -2,7 +2,7 @@
 
 A dataset turns an :class:`ImageFileError` into a :class:`~objm.types.ProblemFailure`
 (the run records it in ``failures.jsonl`` and goes on), so the error carries the path.
-Images are read by :func:`objm.images.read_image`, which refuses one whose header declares
+Images are read by :func:`objm.io.images.read_image`, which refuses one whose header declares
 more pixels than ``OBJM_MAX_IMAGE_PIXELS`` allows before decoding it.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from objm.images import ImageFileError, read_image
+from objm.io.images import ImageFileError, read_image
 
 __all__ = ["ImageFileError", "read_rgb", "read_raw", "crop_tag", "did_you_mean"]
 

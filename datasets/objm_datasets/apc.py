@@ -31,7 +31,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from objm.cropping import check_crop_options, crop_from_mask
+from objm.method.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError, DataError
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
@@ -95,7 +95,7 @@ class ApcDataset:
             (200: the toolbox's evaluation ignores smaller segments).
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
-        square: pad the crop box to a square (see :func:`objm.cropping.crop_from_mask`).
+        square: pad the crop box to a square (see :func:`objm.method.cropping.crop_from_mask`).
         close_ratio: easy views: centre distance at most this × the nearest-view spacing.
         close_max_angle: easy views: optical axes at most this many degrees apart.
         opposite_views: medium: the number of most-distant disjoint view pairs per scene.
@@ -344,7 +344,7 @@ class ApcDataset:
             progress: show a progress bar.
             keep_archive: keep the ``.zip`` after extracting it.
             max_extract_bytes: cap on the archive's uncompressed size (e.g. ``"200GiB"``);
-                None: ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.archive.max_extract_bytes`).
+                None: ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.io.archive.max_extract_bytes`).
 
         Returns:
             A summary: ``scenes``, ``shelf_scenes``, ``tote_scenes`` found under ``root``.
@@ -353,7 +353,7 @@ class ApcDataset:
             ConfigError: a malformed checksum, size or cap (before anything is downloaded).
             DataError: the download fails, or the archive holds no APC scenes.
         """
-        from objm.download import download_file, extract_zip, validate_fetch_options
+        from objm.io.download import download_file, extract_zip, validate_fetch_options
 
         checks = validate_fetch_options({"sha256": sha256, "md5": md5, "expected_size": expected_size,
                                          "max_extract_bytes": max_extract_bytes})

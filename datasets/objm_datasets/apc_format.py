@@ -75,7 +75,7 @@ from pathlib import Path
 import numpy as np
 
 from objm.errors import DataError
-from objm.io import atomic_write_json
+from objm.io.atomic import atomic_write_json
 from objm.paths import cache_dir
 from objm_datasets._files import ImageFileError, did_you_mean, read_raw
 

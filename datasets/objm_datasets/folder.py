@@ -59,11 +59,11 @@ from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from objm.cropping import check_crop_options, crop_from_mask
+from objm.method.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError, DataError
-from objm.images import image_info
+from objm.io.images import image_info
 from objm.types import MATCH_BY, Crop, MatchingProblem, ProblemFailure
-from objm.yaml_strict import load_yaml
+from objm.io.strict_yaml import load_yaml
 from objm_datasets._files import ImageFileError, crop_tag, did_you_mean, read_raw, read_rgb
 
 __all__ = ["FolderDataset", "FolderObject", "FolderPair"]
@@ -106,7 +106,7 @@ class FolderDataset:
         min_area: objects with fewer mask pixels are left out of that image.
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
-        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
+        square: pad each crop box to a square (:func:`objm.method.cropping.crop_from_mask`).
 
     Raises:
         DataError: no or a missing root, a missing pairs file or ``scenes/`` folder, a YAML file

@@ -16,7 +16,7 @@ instances — so, by the first-instance rule, from two different images — one 
 source, one for the target. The source list is shuffled. Everything is drawn from an RNG
 seeded with (seed, i, n_way, the index's content), so problem ``i`` is the same whatever
 was built before it: runs resume and shard. Crops are cut with
-:func:`objm.cropping.crop_from_mask` from masks decoded with pycocotools; their keys are
+:func:`objm.method.cropping.crop_from_mask` from masks decoded with pycocotools; their keys are
 ``lvis:ann/<annotation id>``. ``problem.meta`` records each crop's COCO image id.
 """
 
@@ -33,12 +33,12 @@ from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from objm.cropping import check_crop_options, crop_from_mask
+from objm.method.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError, DataError
-from objm.images import ImageFileError, read_image
+from objm.io.images import ImageFileError, read_image
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
-from objm.yaml_strict import load_yaml, load_yaml_text
+from objm.io.strict_yaml import load_yaml, load_yaml_text
 from objm_datasets.lvis_index import index_paths, load_or_build_index
 
 __all__ = ["LvisDataset", "LvisPlan", "SPLITS", "default_classes", "read_class_list"]
@@ -127,7 +127,7 @@ class LvisDataset:
         n_problems: problems that :meth:`problems` yields.
         padding: crop padding, a fraction of the mask box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
-        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
+        square: pad each crop box to a square (:func:`objm.method.cropping.crop_from_mask`).
         index_dir: where the prepared index is kept (default next to the data, else the cache).
         crop_cache: keep crops in ``cache_dir("lvis", "crops")`` so each is cut once.
         show_progress: progress bar while the index is built.

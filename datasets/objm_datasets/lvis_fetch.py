@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from objm.download import download_file, extract_zip, validate_fetch_options
+from objm.io.download import download_file, extract_zip, validate_fetch_options
 from objm.errors import ConfigError, DataError
 
 __all__ = ["fetch_lvis", "ANNOTATIONS_URL", "IMAGES_URL"]
@@ -77,7 +77,7 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
         retries: retries per file after a transient failure.
         index_dir: where the dataset keeps its index (as ``dataset.index_dir``).
         max_extract_bytes: cap on the zip's uncompressed size (e.g. ``"8GiB"``); None:
-            ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.archive.max_extract_bytes`).
+            ``$OBJM_MAX_EXTRACT_BYTES`` or the default (:func:`objm.io.archive.max_extract_bytes`).
 
     Returns:
         A summary: ``root``, ``annotations``, ``index``, ``images`` (needed), ``downloaded``,

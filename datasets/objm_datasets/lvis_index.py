@@ -32,7 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from objm.errors import ConfigError, DataError
-from objm.io import atomic_open
+from objm.io.atomic import atomic_open
 from objm.paths import cache_dir
 from objm_datasets.lvis_json import fix_text, read_span, stream_top_level
 

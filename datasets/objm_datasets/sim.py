@@ -32,7 +32,7 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from objm.cropping import check_crop_options, crop_from_mask
+from objm.method.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError
 from objm.types import Crop, MatchingProblem
 from objm_robots.world import Appearance, Camera, Catalogue, Lighting, SceneSpec, World, load_catalogue
@@ -110,7 +110,7 @@ class SimDataset:
         catalogue: path of a user catalogue YAML that extends the built-in one, or ``None``.
         padding: crop padding, a fraction of the object box's longer side.
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
-        square: pad each crop box to a square (:func:`objm.cropping.crop_from_mask`).
+        square: pad each crop box to a square (:func:`objm.method.cropping.crop_from_mask`).
         min_area: objects with fewer visible pixels are left out of that side.
         cache: read and write rendered images in the on-disk cache.
         camera_distance: camera distance from the table centre (metres).

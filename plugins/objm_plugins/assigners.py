@@ -1,13 +1,13 @@
 """Built-in assigners (entry-point group ``objm.assigners``): similarity → assignment.
 
-Thin, configurable wrappers over :mod:`objm.assignment`, which holds the algorithms.
+Thin, configurable wrappers over :mod:`objm.method.assignment`, which holds the algorithms.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from objm.assignment import (DIRECTIONS, argmax_assignment, argmax_by_source, check_threshold, hungarian_assignment,
+from objm.method.assignment import (DIRECTIONS, argmax_assignment, argmax_by_source, check_threshold, hungarian_assignment,
                              targets_from_sources)
 from objm.errors import ConfigError
 
@@ -24,11 +24,11 @@ class ArgmaxAssigner:
       to many source objects"). The accuracy then counts *sources*: a source is valid if its
       identity (label, or instance in same-instance problems) appears among the targets,
       correct if its chosen target has that identity; accuracy = total correct sources /
-      total valid sources over all problems (:func:`objm.metrics.score_problem` with
+      total valid sources over all problems (:func:`objm.method.metrics.score_problem` with
       ``source_assignment``). ``assign(S)`` still returns ``(n_target,)``: per target, the
-      best-scoring source that chose it, or -1 (:func:`objm.assignment.targets_from_sources`),
+      best-scoring source that chose it, or -1 (:func:`objm.method.assignment.targets_from_sources`),
       and :meth:`assign_sources` the ``(n_source,)`` choice itself
-      (the :class:`objm.assignment.SourceAssigner` capability).
+      (the :class:`objm.method.assignment.SourceAssigner` capability).
 
     Args:
         threshold: if not None, a target (a source, with ``direction="source"``) whose best

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from objm.assignment import assign_problem
-from objm.cropping import crop_from_mask
+from objm.method.assignment import assign_problem
+from objm.method.cropping import crop_from_mask
 from objm.errors import ObjmError
-from objm.metrics import score_problem
+from objm.method.metrics import score_problem
 from objm.types import Crop, MatchingProblem
 from objm_robots.perception import annotate, label_crops, locate, segment_masks
 from objm_robots.policy import RearrangePolicy

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from objm.checkpoints import CheckpointMismatchError, UnreadableCheckpointError, load_into
-from objm.checkpoints import load_state_dict as read_state_dict
+from objm.weights.checkpoints import CheckpointMismatchError, UnreadableCheckpointError, load_into
+from objm.weights.checkpoints import load_state_dict as read_state_dict
 from objm.errors import ConfigError
 from objm_robots.grasping import FINGER_TIP_BELOW, Grasp, mask_points, principal_axes
 from objm_robots.panda.gripper import MAX_WIDTH
@@ -109,7 +109,7 @@ class GGCNNGrasper:
                  clearance: float = 0.004) -> None:
         import torch
 
-        from objm.devices import resolve_device
+        from objm.embedding.devices import resolve_device
 
         state = load_state_dict(weights)
         try:

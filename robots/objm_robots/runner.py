@@ -21,12 +21,12 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from objm.errors import ConfigError
-from objm.hydra_bridge import plugin_config, plugin_name
-from objm.io import append_line, read_appended_records
-from objm.pipeline import build_plugin, validate_seed
-from objm.provenance import provenance
-from objm.resume import seal as seal_record
-from objm.rundir import RESULTS_SCHEMA_VERSION, RunDir
+from objm.config.compose import plugin_config, plugin_name
+from objm.io.atomic import append_line, read_appended_records
+from objm.commands.benchmark import build_plugin, validate_seed
+from objm.runs.provenance import provenance
+from objm.runs.resume import seal as seal_record
+from objm.runs.rundir import RESULTS_SCHEMA_VERSION, RunDir
 from objm_robots.episode import STAGES, run_episode
 from objm_robots.pictures import save_matches, save_overview, save_rollout
 from objm_robots.table3 import paper_row
@@ -69,14 +69,14 @@ def read_episodes(path: Path, seal: tuple[str, dict[str, Any]] | None = None) ->
 
     Args:
         path: the file.
-        seal: ``(config_hash, config_knobs)`` of this run (:meth:`objm.rundir.RunDir.seal_for`): only lines
+        seal: ``(config_hash, config_knobs)`` of this run (:meth:`objm.runs.rundir.RunDir.seal_for`): only lines
             sealed with it are reused (a line of another config refuses the file; an unsealed, edited or
             inconsistent one is run again). None: read without those checks (reports).
     """
     if seal is None:
         return read_appended_records(path, key=lambda r: r["episode"],
                                      valid=lambda r: isinstance(r.get("episode"), int) and "objects" in r)
-    from objm.resume import read_sealed_records
+    from objm.runs.resume import read_sealed_records
 
     return read_sealed_records(path, key=lambda r: r["episode"], chash=seal[0], knobs=seal[1],
                                verify=_verify_episode, what="episode")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from objm.console import percent
-from objm.yaml_strict import load_yaml
+from objm.io.strict_yaml import load_yaml
 
 __all__ = ["PAPER_TABLE3", "paper_table", "paper_row", "table3"]
 

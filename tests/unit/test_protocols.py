@@ -19,7 +19,7 @@ import pytest
 
 from conftest import REPO, builtin_entry_points
 from objm import protocols as P
-from objm.assignment import SelfAssigningMatcher, SourceAssigner
+from objm.method.assignment import SelfAssigningMatcher, SourceAssigner
 from objm.registry import KINDS, PluginInfo, Registry
 
 #: Every contract a plugin may satisfy (kinds and capabilities).

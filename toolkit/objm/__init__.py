@@ -42,7 +42,7 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     if name == "crop_from_mask":
-        from objm.cropping import crop_from_mask
+        from objm.method.cropping import crop_from_mask
 
         return crop_from_mask
     raise AttributeError(f"module 'objm' has no attribute {name!r}")

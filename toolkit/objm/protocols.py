@@ -18,7 +18,7 @@ Capabilities: datasets :class:`SizedDataset`, :class:`IndexedDataset`,
 :class:`MaskSegmenter`, :class:`MaskCroppingSegmenter`; prompt sets :class:`DescribedPromptSet`;
 model-backed plugins :class:`ModelBacked`, :class:`ModelBackedClass`, :class:`SignedExtractor`,
 :class:`NamedModel`, :class:`TimedModelLoad`; any plugin :class:`ReportsStats`. The assignment
-capabilities ``SelfAssigningMatcher`` and ``SourceAssigner`` live in :mod:`objm.assignment`
+capabilities ``SelfAssigningMatcher`` and ``SourceAssigner`` live in :mod:`objm.method.assignment`
 (not re-exported here, so that importing this module stays free of scipy).
 
 This module imports nothing but the standard library at run time (no numpy, no plugin).
@@ -52,8 +52,8 @@ __all__ = [
 class Dataset(Protocol):
     """An ``objm.datasets`` plugin: a source of matching problems.
 
-    Called by ``objm run`` (:mod:`objm.pipeline` via :mod:`objm.sharding`), ``objm classify``
-    and ``objm tune`` (:mod:`objm.crop_sources`).
+    Called by ``objm run`` (:mod:`objm.commands.benchmark` via :mod:`objm.runs.sharding`), ``objm classify``
+    and ``objm tune`` (:mod:`objm.commands.crops`).
 
     ``classes`` are the dataset's K labels (``MatchingProblem.labels``, the ``-K`` label set),
     a list of str (a property or a plain attribute). ``problems(seed)`` yields the problems in a
@@ -73,7 +73,7 @@ class SizedDataset(Protocol):
 
     ``n_problems`` (int, attribute or property) is the count ``problems(seed)`` yields; the
     benchmark's progress total and ``dataset_problems`` (results.json) use it instead of the
-    ``n_problems`` knob (:func:`objm.pipeline.run_benchmark`).
+    ``n_problems`` knob (:func:`objm.commands.benchmark.run_benchmark`).
     """
 
     @property
@@ -86,7 +86,7 @@ class IndexedDataset(SizedDataset, Protocol):
 
     ``problem_id(k)`` (str) is the id of the ``k``-th problem ``problems(seed)`` yields, for
     ``0 <= k < n_problems``, for every seed, without building it. Sharding
-    (:func:`objm.sharding.numbered_ids`, ``shard=i/n``), resume and ``plot_problem`` use it; an
+    (:func:`objm.runs.sharding.numbered_ids`, ``shard=i/n``), resume and ``plot_problem`` use it; an
     ``n_problems`` that is not an int (or a bool) turns the capability off. Such a dataset usually
     also takes ``problems(seed, skip=ids)`` (ids not to build; check with
     ``accepts_keyword(dataset.problems, "skip")``).
@@ -101,7 +101,7 @@ class LabelledCropsDataset(Protocol):
 
     ``labelled_crops(seed)`` yields :class:`~objm.types.Crop` (label set) or
     :class:`~objm.types.ProblemFailure`; ``objm classify``/``objm tune``
-    (:func:`objm.crop_sources.dataset_crops`) use it instead of the crops of ``problems(seed)``.
+    (:func:`objm.commands.crops.dataset_crops`) use it instead of the crops of ``problems(seed)``.
     """
 
     def labelled_crops(self, seed: int) -> Iterator[Crop | ProblemFailure]: ...
@@ -157,7 +157,7 @@ class MaskCroppingSegmenter(Protocol):
 
     ``crops(rgb, masks)`` returns one :class:`~objm.types.Crop` per mask, in order (the
     segmenter's padding and background). Without it the robot's episode cuts crops with
-    :func:`objm.cropping.crop_from_mask`.
+    :func:`objm.method.cropping.crop_from_mask`.
     """
 
     def crops(self, rgb: np.ndarray, masks: Sequence[np.ndarray]) -> list[Crop]: ...
@@ -235,7 +235,7 @@ class DescribedPromptSet(PromptSet, Protocol):
 
     ``descriptions(label)`` and ``templates_for(label)`` (lists of str; each template has one
     ``{}``) give the parts whose products are ``prompts(label)``; ``objm tune`` starts its
-    candidates from them (:func:`objm.prompt_tuning.current_candidates`).
+    candidates from them (:func:`objm.prompts.tuning.current_candidates`).
     """
 
     def descriptions(self, label: str) -> list[str]: ...
@@ -315,7 +315,7 @@ class Assigner(Protocol):
 
     ``assign(similarity)``: ``similarity`` float ``(n_target, n_source)``; returns an int
     array of shape ``(n_target,)``: per target the index of its source, or ``-1`` = unmatched.
-    Called through :func:`objm.assignment.assign_problem` (which also honours
+    Called through :func:`objm.method.assignment.assign_problem` (which also honours
     ``SelfAssigningMatcher``/``SourceAssigner``).
     """
 

@@ -30,11 +30,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from objm.checkpoints import load_into, load_state_dict
-from objm.devices import resolve_device, resolve_dtype
+from objm.weights.checkpoints import load_into, load_state_dict
+from objm.embedding.devices import resolve_device, resolve_dtype
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
-from objm.weights import ResolvedWeights, WeightsSpec, random_weights, resolve
+from objm.weights.resolve import ResolvedWeights, WeightsSpec, random_weights, resolve
 
 __all__ = ["BACKGROUNDS", "RANDOM_SEED", "TorchExtractor", "load_state_dict", "crop_to_pil", "quiet_library_logs"]
 

@@ -21,8 +21,8 @@ from typing import Any, Callable
 import numpy as np
 
 from objm.errors import ConfigError, DataError
-from objm.weights import WeightsSpec, resolve
-from objm.weights_sources import open_clip_spec
+from objm.weights.resolve import WeightsSpec, resolve
+from objm.weights.sources import open_clip_spec
 from objm_plugins.extractors._torch_base import TorchExtractor
 
 __all__ = ["ClipExtractor"]
@@ -96,7 +96,7 @@ class ClipExtractor(TorchExtractor):
         return open_clip_spec(model, pretrained).identity
 
     def weights_spec(self) -> WeightsSpec:
-        from objm.weights import WeightsFile
+        from objm.weights.resolve import WeightsFile
 
         local_files = (
             # A local folder may bring its own architecture config (required for local-dir:).

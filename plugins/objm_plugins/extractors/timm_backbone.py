@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from objm.errors import ConfigError, DataError
-from objm.weights import WeightsSpec
-from objm.weights_sources import timm_full_name, timm_spec
+from objm.weights.resolve import WeightsSpec
+from objm.weights.sources import timm_full_name, timm_spec
 from objm_plugins.extractors._torch_base import TorchExtractor
 
 __all__ = ["TimmExtractor"]
@@ -77,7 +77,7 @@ class TimmExtractor(TorchExtractor):
         spec = timm_spec(self._model_name)
         if any(f.role == "config" for f in spec.files):
             return spec
-        from objm.weights import WeightsFile
+        from objm.weights.resolve import WeightsFile
 
         # A local folder may bring timm's config.json (an architecture timm does not ship).
         return WeightsSpec(spec.identity, spec.family, spec.arch,

@@ -18,8 +18,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Callable
 
-from objm.weights import WeightsSpec
-from objm.weights_sources import torchvision_spec
+from objm.weights.resolve import WeightsSpec
+from objm.weights.sources import torchvision_spec
 from objm_plugins.extractors._torch_base import TorchExtractor
 
 __all__ = ["TorchvisionBackbone", "AlexNetConv3Extractor", "ResNet50SpatialExtractor", "ResNet50GlobalExtractor"]

@@ -18,7 +18,7 @@ present`` for -N, the paper's Table III row, with its ``present`` choice; ``all`
   with its label exists. (A robot then moves that source to one of the two goals.)
 
 This rule is the assignment: the matcher has the
-:class:`objm.assignment.SelfAssigningMatcher` capability, so ``objm run`` and ``objm
+:class:`objm.method.assignment.SelfAssigningMatcher` capability, so ``objm run`` and ``objm
 rearrange`` use it whatever ``assigner`` is configured (``matcher_stats.assignment`` in
 results.json says so).
 
@@ -47,9 +47,9 @@ import numpy as np
 
 from typing import Any
 
-from objm.assignment import check_similarity
+from objm.method.assignment import check_similarity
 from objm.errors import ConfigError
-from objm.similarity import semantic_features
+from objm.method.similarity import semantic_features
 from objm.types import Crop, MatchingProblem
 from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher
 

@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from objm.embedding_cache import CachedEmbedder, EmbeddingCache
+from objm.embedding.cache import CachedEmbedder, EmbeddingCache
 from objm.errors import ConfigError, DataError
-from objm.similarity import l2_normalise, label_text_features, semantic_similarity
+from objm.method.similarity import l2_normalise, label_text_features, semantic_similarity
 from objm.types import Crop, MatchingProblem
 from objm_plugins.matchers.visual import _STEP_BYTES, EmbeddingMatcher, build_extractor
 

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from objm.similarity import visual_similarity
+from objm.method.similarity import visual_similarity
 from objm.types import Crop
 from objm_plugins.extractors.colour_hist import ColourHistExtractor
 

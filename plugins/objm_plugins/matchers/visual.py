@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from objm.embedding_cache import CachedEmbedder, EmbeddingCache
+from objm.embedding.cache import CachedEmbedder, EmbeddingCache
 from objm.errors import ConfigError
-from objm.similarity import l2_normalise, visual_similarity
+from objm.method.similarity import l2_normalise, visual_similarity
 from objm.types import Crop, MatchingProblem
-from objm.weights import WeightsMissingError
+from objm.weights.resolve import WeightsMissingError
 
 __all__ = ["EmbeddingMatcher", "VisualMatcher", "AlexNetSMatcher", "ResNet50SMatcher", "ResNet50GMatcher",
            "ClipVisualMatcher", "build_extractor"]

@@ -2,7 +2,7 @@
 
 A label's prompts are every template filled with every description of it; the matcher
 embeds them all and uses their normalised mean as the label's text feature
-(:func:`objm.similarity.label_text_features`), as CLIP's prompt ensembling does.
+(:func:`objm.method.similarity.label_text_features`), as CLIP's prompt ensembling does.
 
 Descriptions: the label's own (cleaned) name, plus those of a descriptions file — a
 prompt file in either form of :mod:`objm_plugins.prompts.file`, e.g. the APC one::

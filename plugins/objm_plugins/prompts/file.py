@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from objm.errors import ConfigError, DataError
-from objm.yaml_strict import load_yaml_text
+from objm.io.strict_yaml import load_yaml_text
 from objm_plugins.prompts.template import _check_template, clean_label
 
 __all__ = ["FilePrompts", "PromptFile", "LabelEntry", "read_prompt_file", "parse_prompt_data",
@@ -320,7 +320,7 @@ def write_prompt_file(path: str | os.PathLike, prompt_file: PromptFile) -> Path:
     """
     import yaml
 
-    from objm.io import atomic_write_text
+    from objm.io.atomic import atomic_write_text
 
     path = Path(path).expanduser()
     header = ("# objm prompt file: each label's descriptions (and templates); used with\n"

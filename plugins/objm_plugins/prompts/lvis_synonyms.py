@@ -114,7 +114,7 @@ def lvis_categories(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
     Raises:
         DataError: the file has no readable ``categories``.
     """
-    from objm.io import atomic_write_json
+    from objm.io.atomic import atomic_write_json
     from objm.paths import cache_dir
 
     path = Path(path)

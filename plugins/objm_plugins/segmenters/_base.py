@@ -7,7 +7,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from objm.cropping import crop_from_mask
+from objm.method.cropping import crop_from_mask
 from objm.errors import ConfigError
 from objm.types import Crop
 

@@ -197,7 +197,7 @@ class UOISSegmenter(MaskSegmenter):
     def _place(self, dsn: Any, rrn: Any, device: str, precision: str) -> None:
         import torch
 
-        from objm.devices import resolve_device, resolve_dtype
+        from objm.embedding.devices import resolve_device, resolve_dtype
 
         self.device = resolve_device(device)
         self.dtype = resolve_dtype(self.device, precision)

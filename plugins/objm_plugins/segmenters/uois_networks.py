@@ -213,7 +213,7 @@ def load_uois_checkpoint(kind: str, path: str | Path, key: str, how: str) -> Any
         CheckpointsMissingError: there is no file at ``path`` (exit code 2).
         DataError: the file is unreadable, or not a checkpoint of this network.
     """
-    from objm.checkpoints import UnreadableCheckpointError, load_into, load_state_dict
+    from objm.weights.checkpoints import UnreadableCheckpointError, load_into, load_state_dict
 
     p = Path(path).expanduser()
     if not p.is_file():

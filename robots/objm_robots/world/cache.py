@@ -7,7 +7,7 @@ pixels, so a key that exists on disk can be read instead of rendered.
 
 Integrity: each ``.npz`` carries, in its zip comment (``objm-render 1 blake2b=<hex>``,
 written in the same atomic rename as the arrays), the digest of its key and of every
-array's name, dtype, shape and bytes (:func:`objm.cache_integrity.arrays_digest`). A
+array's name, dtype, shape and bytes (:func:`objm.io.checksums.arrays_digest`). A
 file that fails it (no comment, as a rewritten ``np.savez`` has; other pixels; an entry
 copied under another key; missing arrays; not a zip) is a damaged entry: :meth:`RenderCache.load`
 returns ``None`` (one warning per cache), so the scene is rendered again and the file
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from objm.cache_integrity import arrays_digest
-from objm.io import atomic_open
+from objm.io.checksums import arrays_digest
+from objm.io.atomic import atomic_open
 from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
 from objm_robots.world.appearance import Appearance
 from objm_robots.world.camera import Camera

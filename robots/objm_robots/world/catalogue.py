@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from objm.errors import ConfigError, DataError
-from objm.yaml_strict import load_yaml_text
+from objm.io.strict_yaml import load_yaml_text
 
 __all__ = [
     "ObjectInstance",

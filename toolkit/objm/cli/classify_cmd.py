@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         "accuracy, per class and overall, beside random guessing (the paper's Table II).\n\n"
         "Example: objm classify dataset=sim prompts=ensemble",
         overrides_help=OVERRIDES_HELP,
-        runner="objm.classify:run_classify",
+        runner="objm.commands.classify:run_classify",
         print_results=print_results,
         print_sweep_summary=print_sweep_summary,
     )

@@ -24,7 +24,7 @@ def show(
 
     from objm.console import out
     from objm.errors import ConfigError
-    from objm.hydra_bridge import compose
+    from objm.config.compose import compose
 
     if command not in COMMANDS:
         raise ConfigError(f"unknown command {command!r} for config show", hint=f"choose one of {', '.join(COMMANDS)}")
@@ -42,7 +42,7 @@ def _validate(cfg: object) -> None:
     from omegaconf.errors import OmegaConfBaseException
 
     from objm.errors import ConfigError
-    from objm.pipeline import validate_knobs
+    from objm.commands.benchmark import validate_knobs
 
     try:
         validate_knobs(cfg)  # type: ignore[arg-type]
@@ -56,7 +56,7 @@ def groups() -> None:
     from rich.table import Table
 
     from objm.console import out
-    from objm.hydra_bridge import list_groups
+    from objm.config.compose import list_groups
     from objm.paths import config_dir
 
     root = config_dir()

@@ -80,7 +80,7 @@ def fetch(
     if not callable(fetcher):
         raise DataError(f"dataset {name!r} has nothing to fetch (its plugin has no fetch method)",
                         hint="put its files in place by hand, as its documentation says")
-    from objm.download import validate_fetch_options
+    from objm.io.download import validate_fetch_options
 
     params = inspect.signature(fetcher).parameters
     text_keys = {k for k, p in params.items() if _is_text_option(k, p.annotation)}

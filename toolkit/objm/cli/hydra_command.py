@@ -1,7 +1,7 @@
 """One way to declare a Hydra-configured command (``run``, ``classify``, ``rearrange``).
 
 Each such command takes Hydra overrides as extra arguments and ``-m/--multirun``,
-runs its task through :func:`objm.hydra_bridge.launch`, prints each job's results and,
+runs its task through :func:`objm.config.compose.launch`, prints each job's results and,
 for a sweep, a table over the jobs, exiting non-zero when a job failed.
 """
 
@@ -53,7 +53,7 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
         overrides: Optional[List[str]] = typer.Argument(None, help=overrides_help, show_default=False),
         multirun: bool = typer.Option(False, "-m", "--multirun", help=MULTIRUN_HELP),
     ) -> None:
-        from objm.hydra_bridge import launch
+        from objm.config.compose import launch
 
         returned = launch(name, task, list(overrides or []), multirun=multirun)
         if multirun:
@@ -69,19 +69,19 @@ def print_sweep_table(job_returns: Any, title: str, columns: list[str],
     """Print a table over every job of a multirun: number, overrides, result columns, directory.
 
     Args:
-        job_returns: what :func:`objm.hydra_bridge.launch` returned for the sweep.
+        job_returns: what :func:`objm.config.compose.launch` returned for the sweep.
         title: the table's title.
         columns: the result columns' headers.
         cells: a finished job's ``results.json`` content → one cell per column.
 
     Returns:
-        ``(failures, finished)``: the :class:`~objm.hydra_bridge.JobFailure` of every failed
+        ``(failures, finished)``: the :class:`~objm.config.compose.JobFailure` of every failed
         job, and the results of every finished one.
     """
     from rich.table import Table
 
     from objm.console import out
-    from objm.hydra_bridge import JobFailure
+    from objm.config.compose import JobFailure
 
     flat = [jr for batch in (job_returns or []) for jr in (batch if isinstance(batch, list) else [batch])]
     table = Table(title=title, header_style="bold")

@@ -29,7 +29,7 @@ def _shipped_config(kind: str, name: str) -> dict[str, Any]:
 
     from objm.paths import config_dir
     from objm.registry import default_registry
-    from objm.yaml_strict import load_yaml
+    from objm.io.strict_yaml import load_yaml
 
     path = config_dir() / kind / f"{name}.yaml"
     if path.is_file():
@@ -86,8 +86,8 @@ def list_() -> None:
 
     from objm.console import out
     from objm.errors import ObjmError
-    from objm.weights import describe_paths, locate
-    from objm.weights_sources import spec_from_identity
+    from objm.weights.resolve import describe_paths, locate
+    from objm.weights.sources import spec_from_identity
 
     table = Table(title="objm models", header_style="bold")
     for col in ("name", "kind", "weights", "cached", "size", "path"):
@@ -121,9 +121,9 @@ def pull(
     """Download weights into objm's cache (with a progress bar) and verify their integrity."""
     from objm.console import err, out
     from objm.errors import ConfigError
-    from objm.weights import pull as pull_weights
-    from objm.weights import weights_dir
-    from objm.weights_sources import spec_from_identity
+    from objm.weights.resolve import pull as pull_weights
+    from objm.weights.resolve import weights_dir
+    from objm.weights.sources import spec_from_identity
 
     by_name = {(name): identity for _, name, identity, _ in model_plugins() if identity}
     identities: list[str] = []

@@ -44,8 +44,8 @@ def tune(
     out: Path = typer.Option(Path("prompts_tuned.yaml"), "--out", help="The prompt file to write (the report "
                              "goes to <out stem>.report.json)."),
 ) -> None:
-    from objm.hydra_bridge import compose
-    from objm.prompt_tuning import run_tuning
+    from objm.config.compose import compose
+    from objm.prompts.tuning import run_tuning
 
     cfg = compose("prompts_tune", list(overrides or []))
     ask = _ask if interactive else None

@@ -76,7 +76,7 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
     """Every job's directory, then Table III over the sweep's finished jobs.
 
     Returns:
-        The :class:`~objm.hydra_bridge.JobFailure` of every failed job.
+        The :class:`~objm.config.compose.JobFailure` of every failed job.
     """
     from rich.table import Table
 

@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
         help="Benchmark a matcher on a dataset and score it with the paper's accuracy.\n\n"
         "Example: objm run matcher=colour_hist dataset=sim n_way=8",
         overrides_help=OVERRIDES_HELP,
-        runner="objm.pipeline:run_benchmark",
+        runner="objm.commands.benchmark:run_benchmark",
         print_results=print_results,
         print_sweep_summary=print_sweep_summary,
     )

@@ -163,8 +163,8 @@ def load_run(path: Path) -> RunEntry | Skipped:
         A :class:`RunEntry`, or a :class:`Skipped` with the reason and the fix.
     """
     from objm.errors import ConfigError, DataError
-    from objm.sharding import parse_shard
-    from objm.yaml_strict import DuplicateKeyError, load_yaml
+    from objm.runs.sharding import parse_shard
+    from objm.io.strict_yaml import DuplicateKeyError, load_yaml
 
     file = path / RESULTS
     if not file.is_file():

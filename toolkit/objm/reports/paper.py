@@ -2,7 +2,7 @@
 of them a report cell is compared with.
 
 The figures ship as ``paper_tables.yaml`` beside this module, a faithful copy of the
-paper's tables (tests/test_report.py checks it against the project's
+paper's tables (tests/integration/test_report.py checks it against the project's
 ``paper_tables.md``). Which figure belongs beside which cell:
 
 * ``run`` on ``apc`` with difficulty *d* → Table I, "APC *D*";
@@ -85,7 +85,7 @@ class Reference:
 @lru_cache(maxsize=1)
 def paper_tables() -> dict[str, Any]:
     """The shipped tables: ``{"table1": {"title", "header", "columns", "rows": {row: [values]}}, …}``."""
-    from objm.yaml_strict import load_yaml
+    from objm.io.strict_yaml import load_yaml
 
     return load_yaml(TABLES_FILE)  # duplicate keys are an error
 

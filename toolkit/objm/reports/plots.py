@@ -56,7 +56,7 @@ def _figure(width: float, height: float, layout: str | None = None) -> Any:
 
 def _save(fig: Any, path: Path) -> Path:
     """Write ``fig`` as a PNG atomically (a reader never sees half a file)."""
-    from objm.io import atomic_open
+    from objm.io.atomic import atomic_open
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb", fsync=False) as fh:

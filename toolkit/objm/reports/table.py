@@ -402,7 +402,7 @@ def write_report(table: ReportTable, runs: list[MergedRun], out_dir: Path, *, pl
     Returns:
         Every file written.
     """
-    from objm.io import atomic_write_json, atomic_write_text
+    from objm.io.atomic import atomic_write_json, atomic_write_text
 
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "report.md", out_dir / "report.csv", out_dir / "report.json"]

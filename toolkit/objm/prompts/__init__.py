@@ -1,0 +1,1 @@
+"""Text prompts for semantic matchers: selecting and tuning them."""

@@ -1,0 +1,390 @@
+"""Prompt tuning (``objm prompts tune``): choose each class's descriptions from a few reference crops.
+
+The paper tuned short descriptions of the APC objects by hand, looking at CLIP's scores
+(Table II: "CLIP+", 30.7% → 38.0% top-1). This makes the procedure repeatable:
+
+1. Per class, ``shots`` reference crops are drawn deterministically (by seed) for tuning;
+   the class's other crops are held out: they never take part in choosing, and the
+   before/after numbers are measured on them alone.
+2. Candidate descriptions per class come from files, the current prompt set, LVIS's
+   synonyms, or typing. A candidate's text feature is the normalised mean of its prompts
+   (the description in each of its templates).
+3. Two selections, both on the tuning crops only:
+
+   - *cosine*: rank a class's candidates by the mean cosine between its reference crops'
+     image embeddings and the candidate's text feature; keep the best ``keep``;
+   - *accuracy*: coordinate ascent over classes, starting from the cosine selection:
+     for each class, greedily build a set of up to ``keep`` candidates that maximises
+     top-1 classification accuracy over *all* classes' tuning crops (then mean margin
+     of the true label over the best other one), the other classes' features fixed. A
+     description close to its own crops but closer to another class's crops lowers that
+     other class's accuracy, so this selection rejects it where cosine ranking would not.
+
+   The better on the tuning crops (top-1, then top-5) wins; a tie keeps cosine.
+4. A class's kept descriptions become its prompts; its text feature is the normalised
+   mean of all of their prompts' embeddings, exactly what the matchers compute from the
+   written prompt file (the after-numbers are computed from that file's prompts).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from objm.commands.classify import TOP_K, rank_predictions, text_features
+from objm.commands.crops import Embedded, embed_crops
+from objm.errors import ConfigError, DataError
+from objm.prompts.selection import objective, select_by_accuracy, select_by_cosine, split_per_class
+from objm.method.similarity import l2_normalise
+
+__all__ = ["Candidate", "Embedded", "TuningResult", "current_candidates", "file_candidates", "typed_candidates",
+           "merge_candidates", "split_per_class", "embed_crops", "select_by_cosine", "select_by_accuracy",
+           "tune_prompts", "run_tuning", "SELECTIONS"]
+
+SELECTIONS = ("auto", "cosine", "accuracy")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate description of a class.
+
+    Attributes:
+        description: the text for the templates' ``{}``.
+        templates: the templates it goes into (its prompts are all of them, filled).
+        source: where it came from (``current``, ``file:cands.yaml``, ``lvis``, ``typed``).
+    """
+
+    description: str
+    templates: tuple[str, ...]
+    source: str = ""
+
+    @property
+    def prompts(self) -> list[str]:
+        from objm_plugins.prompts.file import fill_templates
+
+        return fill_templates([self.description], self.templates)
+
+
+@dataclass
+class TuningResult:
+    """What :func:`tune_prompts` returns: the prompt file to write and the report."""
+
+    prompt_file: Any  # objm_plugins.prompts.file.PromptFile
+    report: dict[str, Any]
+
+
+def current_candidates(prompt_set: Any, label: str, source: str = "current") -> list[Candidate]:
+    """A prompt set's descriptions of ``label`` as candidates.
+
+    Prompt sets with ``descriptions``/``templates_for`` (ensemble, file, lvis_synonyms) give
+    those; the template prompt set gives the (cleaned) label in its template; any other
+    gives each of its prompts as a description with the template ``{}``.
+
+    Args:
+        prompt_set: the prompt set.
+        label: the class.
+        source: recorded as each candidate's source.
+
+    Returns:
+        The candidates, in the prompt set's order.
+    """
+    from objm_plugins.prompts.template import TemplatePrompts, clean_label
+
+    if callable(getattr(prompt_set, "descriptions", None)) and callable(getattr(prompt_set, "templates_for", None)):
+        templates = tuple(prompt_set.templates_for(label))
+        return [Candidate(d, templates, source) for d in prompt_set.descriptions(label)]
+    if isinstance(prompt_set, TemplatePrompts):
+        text = clean_label(label) if prompt_set.clean_labels else str(label)
+        return [Candidate(text, (prompt_set.template,), source)]
+    return [Candidate(p, ("{}",), source) for p in prompt_set.prompts(label)]
+
+
+def file_candidates(path: str, classes: Sequence[str]) -> tuple[dict[str, list[Candidate]], tuple[str, ...] | None]:
+    """Candidates from a prompt file (either form): the descriptions of each of ``classes`` it covers.
+
+    Args:
+        path: the file (``pkg://`` allowed).
+        classes: the K labels.
+
+    Returns:
+        ``(label → candidates, the file's top-level templates or None)``.
+    """
+    from objm_plugins.prompts.file import FilePrompts
+
+    prompts = FilePrompts(path, missing="label")
+    name = f"file:{prompts.path.name}" if prompts.path else "file"
+    out = {c: current_candidates(prompts, c, name) for c in classes if prompts.covers(c)}
+    if not out:
+        raise DataError(f"candidate file {prompts.path} has no entry for any of the {len(classes)} classes "
+                        f"({', '.join(list(classes)[:5])}{', …' if len(classes) > 5 else ''})")
+    return out, prompts.file.templates if prompts.file else None
+
+
+def typed_candidates(text: str, templates: Sequence[str], source: str = "typed") -> list[Candidate]:
+    """Candidates typed at a prompt.
+
+    Args:
+        text: descriptions separated by ``;``.
+        templates: the templates they go into.
+        source: recorded as each candidate's source.
+
+    Returns:
+        One candidate per non-empty description.
+    """
+    return [Candidate(d.strip(), tuple(templates), source) for d in text.split(";") if d.strip()]
+
+
+def merge_candidates(classes: Sequence[str], *sources: dict[str, list[Candidate]]) -> dict[str, list[Candidate]]:
+    """Every class's candidates from all sources, in order, duplicates (same prompts) dropped.
+
+    Args:
+        classes: the K labels.
+        sources: label → candidates, one mapping per source.
+
+    Returns:
+        label → candidates, for the labels that have any.
+    """
+    out: dict[str, list[Candidate]] = {}
+    for c in classes:
+        seen: dict[tuple[str, ...], Candidate] = {}
+        for src in sources:
+            for cand in src.get(c, []):
+                seen.setdefault(tuple(cand.prompts), cand)
+        if seen:
+            out[c] = list(seen.values())
+    return out
+
+
+def _metrics(scores: np.ndarray, truth: np.ndarray, k: int) -> dict[str, Any]:
+    _, rank = rank_predictions(scores, truth) if len(truth) else (None, np.zeros(0, dtype=np.int64))
+    n = np.bincount(truth, minlength=k)
+    top1 = np.bincount(truth[rank == 1], minlength=k)
+    top5 = np.bincount(truth[rank <= TOP_K], minlength=k)
+    frac = (lambda a, b: float(a) / b if b else None)
+    return {"top1": frac(top1.sum(), len(truth)), "top5": frac(top5.sum(), len(truth)), "n": int(len(truth)),
+            "per_class": [{"n": int(n[i]), "top1": frac(top1[i], n[i]), "top5": frac(top5[i], n[i])}
+                          for i in range(k)]}
+
+
+def _entry(cands: Sequence[Candidate], templates: tuple[str, ...]) -> Any:
+    """A prompt-file entry for kept candidates: shared templates where they share them."""
+    from objm_plugins.prompts.file import LabelEntry
+
+    kinds = {c.templates for c in cands}
+    if len(kinds) == 1:
+        own = next(iter(kinds))
+        return LabelEntry(tuple(c.description for c in cands), None if own == templates else own)
+    # Mixed templates: write every prompt as a description in "{}" (the same flat mean).
+    return LabelEntry(tuple(dict.fromkeys(p for c in cands for p in c.prompts)), ("{}",))
+
+
+def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], candidates: dict[str, list[Candidate]],
+                 current: Any, *, shots: int = 3, keep: int = 2, seed: int = 0, selection: str = "auto",
+                 templates: Iterable[str] = ("A picture of a {}",), meta: dict[str, Any] | None = None) -> TuningResult:
+    """Tune descriptions per class on ``shots`` crops each; measure before/after on the held-out rest.
+
+    Args:
+        extractor: the text tower: ``encode_texts(texts)`` (the crops are already embedded).
+        embedded: every crop's key, label and normalised image feature.
+        classes: the K labels (classification is over all of them).
+        candidates: label → candidates (classes without any keep the current prompts).
+        current: the current prompt set (the "before", and the prompts of untuned classes).
+        shots: tuning crops per class.
+        keep: the most descriptions kept per class.
+        seed: the split's seed.
+        selection: ``auto`` (the better of the two on the tuning crops), ``cosine`` or ``accuracy``.
+        templates: the prompt file's top-level templates.
+        meta: extra provenance for the prompt file's ``meta`` block.
+
+    Returns:
+        The :class:`TuningResult` (prompt file and report).
+    """
+    from objm_plugins.prompts.file import FilePrompts, PromptFile
+
+    if selection not in SELECTIONS:
+        raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
+    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
+        raise ConfigError(f"--keep must be an integer >= 1, got {keep!r}")
+    templates = tuple(templates)
+    classes = list(classes)
+    index = {c: i for i, c in enumerate(classes)}
+    rows = [i for i, lab in enumerate(embedded.labels) if lab in index]
+    keys = [embedded.keys[i] for i in rows]
+    truth_all = np.array([index[embedded.labels[i]] for i in rows], dtype=np.int64)
+    feats_all = l2_normalise(embedded.features[rows])
+    tune_idx, held_idx = split_per_class(keys, [embedded.labels[i] for i in rows], shots, seed)
+    if not len(held_idx):
+        raise DataError("no held-out crops: every class has a single crop", hint="add crops, or lower --shots")
+    feats, truth = feats_all[tune_idx], truth_all[tune_idx]
+    before = text_features(extractor, current, classes)
+
+    # Every candidate prompt embedded once; a candidate is the sum of its normalised prompt embeddings.
+    pool = {c: list(candidates[c]) for c in classes if candidates.get(c)}
+    texts = list(dict.fromkeys(p for cands in pool.values() for cand in cands for p in cand.prompts))
+    emb = l2_normalise(np.asarray(extractor.encode_texts(texts))) if texts else np.zeros((0, before.shape[1]))
+    row_of = {t: i for i, t in enumerate(texts)}
+    sums = {index[c]: np.stack([emb[[row_of[p] for p in cand.prompts]].sum(0) for cand in cands])
+            for c, cands in pool.items()}
+    cosine_sel = select_by_cosine(feats, truth, sums, keep)
+    accuracy_sel = select_by_accuracy(feats, truth, before, sums, cosine_sel, keep)
+
+    def features_of(sel: dict[int, list[int]]) -> np.ndarray:
+        out = before.copy()
+        for c, js in sel.items():
+            out[c] = l2_normalise(sums[c][js].sum(0))
+        return out
+
+    tuned = {name: objective(feats @ features_of(sel).T, truth)
+             for name, sel in (("cosine", cosine_sel), ("accuracy", accuracy_sel))}
+    if selection == "auto":
+        selection = "accuracy" if tuned["accuracy"][:2] > tuned["cosine"][:2] else "cosine"
+    chosen = accuracy_sel if selection == "accuracy" else cosine_sel
+
+    entries = {}
+    for c in classes:
+        js = chosen.get(index[c])
+        entries[c] = _entry([pool[c][j] for j in js] if js is not None else current_candidates(current, c), templates)
+    prompt_file = PromptFile(labels=entries, templates=templates, meta={
+        **(meta or {}), "shots": shots, "keep": keep, "seed": seed, "selection": selection,
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    after = text_features(extractor, FilePrompts.from_prompt_file(prompt_file), classes)
+    held_f, held_t = feats_all[held_idx], truth_all[held_idx]
+    m_before = _metrics(held_f @ before.T, held_t, len(classes))
+    m_after = _metrics(held_f @ after.T, held_t, len(classes))
+    n_tune = np.bincount(truth, minlength=len(classes))
+    per_class = {}
+    for c in classes:
+        i = index[c]
+        cands = pool.get(c, [])
+        own = feats[truth == i]
+        cos = (own @ l2_normalise(sums[i]).T).mean(0) if cands and len(own) else [None] * len(cands)
+        per_class[c] = {
+            "n_tune": int(n_tune[i]), "n_held_out": m_before["per_class"][i]["n"],
+            "before": {k: m_before["per_class"][i][k] for k in ("top1", "top5")},
+            "after": {k: m_after["per_class"][i][k] for k in ("top1", "top5")},
+            "tuned": i in chosen,
+            "kept": list(entries[c].descriptions),
+            "candidates": [{"description": cand.description, "templates": list(cand.templates), "source": cand.source,
+                            "cosine": None if v is None else round(float(v), 6),
+                            "kept_by": [n for n, sel in (("cosine", cosine_sel), ("accuracy", accuracy_sel))
+                                        if j in sel.get(i, [])]}
+                           for j, (cand, v) in enumerate(zip(cands, cos))],
+            "tune_keys": [keys[k] for k in tune_idx if truth_all[k] == i],
+            "held_out_keys": [keys[k] for k in held_idx if truth_all[k] == i],
+        }
+    change = {k: None if m_before[k] is None else m_after[k] - m_before[k] for k in ("top1", "top5")}
+    report = {
+        "selection": selection,
+        "tuning": {name: {"top1": obj[0] / len(truth) if len(truth) else None,
+                          "top5": obj[1] / len(truth) if len(truth) else None, "margin": obj[2]}
+                   for name, obj in tuned.items()},
+        "held_out": {"before": {k: m_before[k] for k in ("top1", "top5")},
+                     "after": {k: m_after[k] for k in ("top1", "top5")}, "change": change, "n": m_before["n"]},
+        "n_tune": int(len(tune_idx)), "n_held_out": int(len(held_idx)), "classes": classes,
+        "meta": dict(prompt_file.meta), "per_class": per_class,
+    }
+    if len(classes) < 2:
+        # Classification over one label is always right: 100 % says nothing about the prompts.
+        warning = (f"only one class ({classes[0] if classes else '-'}): classification over one label is always "
+                   "right, so the prompts cannot be tuned or measured; use a dataset with two or more classes")
+        report["warnings"] = [warning]  # printed by ``objm prompts tune`` (objm.cli.prompts_cmd.print_tuning)
+    return TuningResult(prompt_file=prompt_file, report=report)
+
+
+def run_tuning(cfg: Any, *, shots: int = 3, keep: int = 2, candidate_files: Sequence[str] = (),
+               use_current: bool = True, use_lvis: bool | None = None, ask: Any = None, crops_dir: Any = None,
+               templates: Sequence[str] | None = None, selection: str = "auto",
+               out: Any = "prompts_tuned.yaml", show_progress: bool = True) -> tuple[TuningResult, dict[str, Any]]:
+    """``objm prompts tune`` end to end: gather candidates, embed crops, tune, write the files.
+
+    Args:
+        cfg: the composed ``prompts_tune`` config (``dataset``, ``matcher`` with ``prompts``, knobs).
+        shots: tuning crops per class.
+        keep: the most descriptions kept per class.
+        candidate_files: prompt files of candidate descriptions.
+        use_current: the current prompt set's descriptions are candidates.
+        use_lvis: LVIS synonyms as candidates; None = when the dataset is ``lvis``.
+        ask: ``ask(label, current descriptions) -> str`` for typed candidates (``;``-separated), or None.
+        crops_dir: a folder of crops per class instead of the dataset.
+        templates: templates of typed/LVIS candidates and the file's top-level ones; None = the first
+            candidate file's, else "A picture of a {}".
+        selection: ``auto``, ``cosine`` or ``accuracy``.
+        out: the prompt file; the report goes to ``<out stem>.report.json``.
+        show_progress: draw a progress bar while embedding.
+
+    Returns:
+        ``(result, {"prompts": path, "report": path})``.
+    """
+    from pathlib import Path
+
+    from objm import __version__
+    from objm.commands.classify import semantic_matcher
+    from objm.commands.crops import crop_source
+    from objm.io.atomic import atomic_write_json
+    from objm.commands.benchmark import validate_knobs
+    from objm_plugins.prompts.file import DEFAULT_TEMPLATES, check_templates, write_prompt_file
+
+    if selection not in SELECTIONS:
+        raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
+    split_per_class([], [], shots, 0)  # validates --shots before any work
+    knobs = validate_knobs(cfg)
+    out = Path(out).expanduser()
+    if out.is_dir():
+        raise ConfigError(f"--out {out} is a directory; give the prompt file's path, e.g. {out / 'tuned.yaml'}")
+    matcher = semantic_matcher(cfg)
+    current = getattr(matcher, "prompt_set", None)
+    if current is None:
+        raise ConfigError(f"matcher {type(matcher).__name__} has no prompt set to start from",
+                          hint="use matcher=clip_semfeat")
+    source = crop_source(cfg, knobs.seed, None if crops_dir is None else str(crops_dir))
+    classes = source.classes
+    for c in classes:  # a bad prompt set (prompts=file without a path…) fails before any embedding
+        current.prompts(c)
+    sources: list[dict[str, list[Candidate]]] = []
+    from_files = []
+    for path in candidate_files:
+        found, file_templates = file_candidates(path, classes)
+        from_files.append(found)
+        if templates is None and file_templates is not None:
+            templates = list(file_templates)
+    templates = check_templates(list(templates), "--template") if templates else DEFAULT_TEMPLATES
+    if use_current:
+        sources.append({c: current_candidates(current, c) for c in classes})
+    sources.extend(from_files)
+    dataset_name = source.name if crops_dir is None else None
+    if use_lvis or (use_lvis is None and dataset_name == "lvis"):
+        if dataset_name != "lvis":
+            raise ConfigError("--lvis-synonyms needs dataset=lvis (the synonyms come from its annotation file)")
+        from objm_plugins.prompts.lvis_synonyms import LvisSynonymPrompts
+
+        syn = LvisSynonymPrompts(annotations=str(cfg.dataset.get("annotations") or "") or None,
+                                 root=cfg.dataset.get("root"), split=cfg.dataset.get("split", "train"),
+                                 templates=templates)
+        sources.append({c: current_candidates(syn, c, "lvis") for c in classes})
+    if ask is not None:
+        so_far = merge_candidates(classes, *sources)
+        sources.append({c: typed_candidates(ask(c, [x.description for x in so_far.get(c, [])]), templates)
+                        for c in classes})
+    pool = merge_candidates(classes, *sources)
+    if not any(len(v) > 1 for v in pool.values()):
+        import logging
+
+        logging.getLogger("objm.tune").warning(
+            "no class has more than one candidate description: nothing to choose; "
+            "add --candidates FILE, --interactive, or a prompt set with several descriptions")
+    embedded = embed_crops(matcher, source, int(cfg.get("chunk_size", 256)), show_progress)
+    extractor = matcher.extractor
+    meta = {"model": getattr(extractor, "model_id", None) or type(extractor).__name__,
+            "weights": getattr(matcher, "weights_identity", None) or "none",
+            "crops": source.name, "objm": __version__,
+            "candidates": sorted({c.source for cands in pool.values() for c in cands})}
+    result = tune_prompts(extractor, embedded, classes, pool, current, shots=shots, keep=keep, seed=knobs.seed,
+                          selection=selection, templates=templates, meta=meta)
+    paths = {"prompts": write_prompt_file(out, result.prompt_file), "report": out.with_suffix(".report.json")}
+    result.report["prompt_file"] = str(paths["prompts"])
+    atomic_write_json(paths["report"], result.report)
+    return result, paths

@@ -1,0 +1,1 @@
+"""Run directories: their files, the lock, verified resume, sharding and provenance."""
