@@ -5,8 +5,8 @@
   (:class:`~objm_robots.panda.env.PandaEnv`), the arm and its IK, the coupled gripper,
   the cameras.
 - :mod:`~objm_robots.tasks`: the base task and the rearrangement task.
-- :mod:`~objm_robots.grasping` (antipodal) and :mod:`~objm_robots.ggcnn` (GG-CNN, user weights):
-  top-down grasps from depth and a mask.
+- :mod:`~objm_robots.grasping`: top-down grasps from depth and a mask, antipodal or GG-CNN
+  (user weights); the gripper's width is an argument.
 - :mod:`~objm_robots.planning`: the mask-based collision planner (pure functions).
 - :mod:`~objm_robots.perception`, :mod:`~objm_robots.policy`, :mod:`~objm_robots.episode`,
   :mod:`~objm_robots.runner`: from images to moves, one episode, and ``objm rearrange``'s run.

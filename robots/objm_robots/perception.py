@@ -1,8 +1,9 @@
 """From an overhead RGB-D image to object regions: segment, annotate, locate, track.
 
-- :func:`segment_masks` runs any segmenter and returns full-image masks (the built-in
-  segmenters give them directly; for one that only returns crops, each crop is found in
-  the image by exact template matching, as a crop with ``background=keep`` is a cut-out).
+- :func:`segment_masks` runs any segmenter and returns full-image masks (a
+  :class:`~objm.protocols.MaskSegmenter`, as every built-in one is, gives them directly; for
+  one that only returns crops, each crop's mask is put back where its ``Crop.box`` says it
+  was cut).
 - :func:`annotate` gives each mask the ground truth of the object under most of it
   (for scoring matches, and for matchers that need labels, e.g. CLIP-SemFeat-N).
 - :func:`locate` turns a mask into a world position and axis through depth and the camera.
@@ -12,16 +13,16 @@
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from objm.errors import DataError
+from objm.method.cropping import paste_mask
+from objm.protocols import MaskSegmenter, accepts_keyword
 from objm.types import Crop
 from objm_robots.grasping import mask_points, principal_axes
 
@@ -48,7 +49,9 @@ def segment_masks(segmenter: Any, rgb: np.ndarray, depth: np.ndarray, camera: An
     """Full-image masks from any segmenter.
 
     Args:
-        segmenter: an ``objm.segmenters`` plugin.
+        segmenter: an ``objm.segmenters`` plugin: its ``masks`` where it is a
+            :class:`~objm.protocols.MaskSegmenter`, else its crops' masks put back at their
+            ``Crop.box`` (:func:`objm.method.cropping.paste_mask`).
         rgb: H×W×3 image.
         depth: H×W metric depth.
         camera: the camera.
@@ -57,34 +60,26 @@ def segment_masks(segmenter: Any, rgb: np.ndarray, depth: np.ndarray, camera: An
 
     Returns:
         H×W bool masks.
+
+    Raises:
+        DataError: a crop-only segmenter's crop has no box (or one outside the image).
     """
-    fn = getattr(segmenter, "masks", None)
-    target = fn if callable(fn) else segmenter.segment
-    kwargs = {"seg": seg} if _accepts(target, "seg") and seg is not None else {}
+    has_masks = isinstance(segmenter, MaskSegmenter)
+    target = segmenter.masks if has_masks else segmenter.segment
+    kwargs = {"seg": seg} if seg is not None and accepts_keyword(target, "seg", var_keyword=True) else {}
     out = target(rgb, depth, camera, **kwargs)
-    if callable(fn):
+    if has_masks:
         return [np.asarray(m, dtype=bool) for m in out]
-    return [_locate_crop(c, rgb) for c in out]
+    return [_crop_mask(segmenter, c, rgb.shape) for c in out]
 
 
-def _accepts(fn: Any, name: str) -> bool:
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-    return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-
-
-def _locate_crop(crop: Crop, rgb: np.ndarray) -> np.ndarray:
-    """The full-image mask of a crop cut out of ``rgb`` (found by template matching)."""
-    h, w = crop.image.shape[:2]
-    if h > rgb.shape[0] or w > rgb.shape[1]:
-        raise DataError(f"crop {crop.key!r} is larger than the image it was cut from")
-    score = cv2.matchTemplate(rgb, crop.image, cv2.TM_SQDIFF)
-    _, _, (x, y), _ = cv2.minMaxLoc(score)
-    mask = np.zeros(rgb.shape[:2], bool)
-    mask[y:y + h, x:x + w] = crop.mask
-    return mask
+def _crop_mask(segmenter: Any, crop: Crop, shape: tuple[int, ...]) -> np.ndarray:
+    """The full-image mask of a crop-only segmenter's crop, from its box."""
+    if crop.box is None:
+        raise DataError(f"segmenter {type(segmenter).__name__} returned crop {crop.key!r} without a box, so the "
+                        "robot cannot tell where the object is: set Crop.box (objm.method.cropping.crop_from_mask "
+                        "does) or give the segmenter a masks(rgb, depth, camera) method")
+    return paste_mask(crop, shape)
 
 
 def annotate(masks: Sequence[np.ndarray], object_seg: np.ndarray, min_fraction: float = 0.5) -> list[int]:

@@ -95,7 +95,7 @@ class RearrangePolicy:
     """Runs the planner's moves on the environment, closed loop.
 
     Args:
-        env: the :class:`~objm_robots.panda.env.PandaEnv`, reset with the episode's scene.
+        env: the robot backend (:class:`objm.protocols.RobotBackend`), reset with the episode's scene.
         segmenter: the segmenter (re-run after every move, to follow the objects).
         object_seg: seg buffer (body ids) → object indices, for ``sim_ground_truth``.
         grasp_retries: retries of a failed grasp or place before the object is skipped.
@@ -107,7 +107,7 @@ class RearrangePolicy:
         self.env, self.segmenter, self.object_seg = env, segmenter, object_seg
         self.retries = int(grasp_retries)
         self.max_moves = max_moves
-        table = env.world.table
+        table = env.table
         self.top_z = table.top_z
         self.to_xy = table_pixel_to_xy(env.camera, self.top_z)
         with env.timer.time("planning"):
@@ -230,7 +230,7 @@ class RearrangePolicy:
         with env.timer.time("perception"):
             grasp = env.plan_grasp(obs.depth, mask, obs.camera, self.top_z)
         if grasp is None:
-            event["error"] = env.grasp_failure or "no grasp fits the gripper"
+            event["error"] = env.failure or "no grasp fits the gripper"
             return event
         event["grasp"] = grasp.to_dict()
         # Turn elongated objects to their goal's axis (the gripper is symmetric: mod π).
@@ -241,19 +241,15 @@ class RearrangePolicy:
         off = np.array(grasp.position[:2]) - np.array(here.xy)
         place_xy = np.array(mv.xy) + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]])
         lift = grasp.position[2] - self.top_z
+        # A missed pick opens the hand again; a refused place lets the object go where it is.
         ok = env.pick(grasp.position, grasp.yaw, grasp.opening)
         event["held"] = bool(ok)
-        if not ok and env.motion.failure:
-            event["error"] = env.motion.failure  # a refused move: non-finite, unreachable or too long
+        if not ok and env.failure:
+            event["error"] = env.failure  # a refused move: non-finite, unreachable or too long
         if ok:
             placed = env.place((place_xy[0], place_xy[1], self.top_z + lift + 0.008), grasp.yaw + turn,
                                grasp.opening)
             event["placed"] = bool(placed)
-            if not placed:
-                env.gripper.open()
-                env.settle(0.3, until_still=False)
-        else:
-            env.gripper.open()
         return event
 
 

@@ -9,22 +9,28 @@ episodes already in ``episodes.jsonl`` and ends with the same results.
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import time
 from collections import Counter
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from objm.errors import ConfigError
 from objm.config.compose import plugin_config, plugin_name
+from objm.config.knobs import validate_seed
+from objm.plugin_args import check_arguments
+from objm.config.plugins import build_plugin
+from objm.errors import ConfigError, ObjmError
 from objm.io.atomic import append_line, read_appended_records
-from objm.commands.benchmark import build_plugin, validate_seed
-from objm.runs.provenance import provenance
+from objm.protocols import ModelBacked
+from objm.registry import unknown_message
+from objm.runs.header import results_header
 from objm.runs.resume import seal as seal_record
 from objm.runs.rundir import RESULTS_SCHEMA_VERSION, RunDir
 from objm_robots.episode import STAGES, run_episode
@@ -33,7 +39,7 @@ from objm_robots.table3 import paper_row
 from objm_robots.tasks.rearrange import RearrangeTask
 from objm_robots.world.occlusion import OCCLUDED_BELOW
 
-__all__ = ["run_rearrangement", "read_episodes", "summarise", "EPISODES"]
+__all__ = ["run_rearrangement", "read_episodes", "summarise", "build_task", "scene_keys", "EPISODES"]
 
 log = logging.getLogger("objm.rearrange")
 
@@ -82,15 +88,75 @@ def read_episodes(path: Path, seal: tuple[str, dict[str, Any]] | None = None) ->
                                verify=_verify_episode, what="episode")
 
 
-def _task(cfg: DictConfig) -> RearrangeTask:
+#: The scene group's options: the task's constructor keywords but ``success_cm`` (a top-level knob).
+_NOT_SCENE = ("success_cm",)
+
+
+def scene_keys() -> list[str]:
+    """The keys of the ``scene`` config group (``conf/scene/*.yaml``): :class:`RearrangeTask`'s keywords."""
+    params = inspect.signature(RearrangeTask).parameters
+    return [k for k in params if k not in _NOT_SCENE]
+
+
+def build_task(cfg: DictConfig) -> RearrangeTask:
+    """The task of the ``scene`` group (checked against :class:`RearrangeTask`'s signature) and ``success_cm``.
+
+    Raises:
+        ConfigError: an unknown scene key (one line, with the closest key), or a value the
+            task refuses (one line naming ``scene.KEY``).
+    """
     scene = OmegaConf.to_container(cfg.scene, resolve=True) if cfg.get("scene") is not None else {}
     assert isinstance(scene, dict)
-    known = {"n_objects", "setting", "rearrangements_per_goal", "catalogue", "gap", "placement_radius", "settle_s",
-             "occlusion"}
-    unknown = sorted(set(scene) - known)
+    known = scene_keys()
+    unknown = sorted(str(k) for k in set(scene) - set(known))
     if unknown:
-        raise ConfigError(f"unknown scene setting(s) {unknown}", hint=f"valid: {', '.join(sorted(known))}")
-    return RearrangeTask(success_cm=cfg.get("success_cm", 3.0), **scene)
+        raise ConfigError(unknown_message("scene setting", unknown[0], known), hint="the keys of conf/scene/tabletop.yaml")
+    try:
+        return RearrangeTask(success_cm=cfg.get("success_cm", 3.0), **scene)
+    except ObjmError:
+        raise
+    except (TypeError, ValueError) as exc:  # a value of the wrong type: say which, in one line
+        check_arguments("scene", "tabletop", RearrangeTask, scene)
+        raise ConfigError(f"invalid scene config: {' '.join(str(exc).split())}") from exc
+
+
+@dataclass
+class _Knobs:
+    """The run's top-level knobs, checked."""
+
+    episodes: int
+    seed: int
+    retries: int
+    fmt: str
+    record: bool
+    pictures: bool
+
+
+def _knobs(cfg: DictConfig) -> _Knobs:
+    episodes, seed, retries = _int(cfg, "episodes", 1), validate_seed(cfg.get("seed")), _int(cfg, "grasp_retries", 0)
+    fmt = str(cfg.get("record_format", "gif"))
+    if fmt not in _FORMATS:
+        raise ConfigError(f"record_format={fmt!r} is not valid; use one of: {', '.join(_FORMATS)}")
+    return _Knobs(episodes=episodes, seed=seed, retries=retries, fmt=fmt, record=bool(cfg.get("record", False)),
+                  pictures=bool(cfg.get("pictures", True)))
+
+
+@dataclass
+class _Parts:
+    """The run's constructed parts: the task and the plugins."""
+
+    task: RearrangeTask
+    env: Any
+    segmenter: Any
+    matcher: Any
+    assigner: Any
+
+
+def _build_parts(cfg: DictConfig) -> _Parts:
+    """Construct every part first: a bad option (or absent weights) fails before any work."""
+    return _Parts(task=build_task(cfg), env=build_plugin("robot", cfg.robot),
+                  segmenter=build_plugin("segmenter", cfg.segmenter), matcher=build_plugin("matcher", cfg.matcher),
+                  assigner=build_plugin("assigner", cfg.assigner))
 
 
 def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str],
@@ -108,69 +174,57 @@ def run_rearrangement(cfg: DictConfig, run_dir: str | Path, overrides: list[str]
         The ``results.json`` content.
     """
     t_start = time.perf_counter()
-    episodes = _int(cfg, "episodes", 1)
-    seed = validate_seed(cfg.get("seed"))
-    retries = _int(cfg, "grasp_retries", 0)
-    fmt = str(cfg.get("record_format", "gif"))
-    if fmt not in _FORMATS:
-        raise ConfigError(f"record_format={fmt!r} is not valid; use one of: {', '.join(_FORMATS)}")
-    record, pictures = bool(cfg.get("record", False)), bool(cfg.get("pictures", True))
-    # Construct every part first: a bad option (or absent weights) fails before any work.
-    task = _task(cfg)
-    env = build_plugin("robot", cfg.robot)
-    segmenter = build_plugin("segmenter", cfg.segmenter)
-    matcher = build_plugin("matcher", cfg.matcher)
-    assigner = build_plugin("assigner", cfg.assigner)
+    knobs = _knobs(cfg)
+    parts = _build_parts(cfg)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
     resolved.pop("hydra", None)
-
     rd = RunDir(run_dir)
     try:
         with rd.lock():
-            return _run_locked(rd, resolved, overrides, cfg, task, env, segmenter, matcher, assigner,
-                               episodes=episodes, seed=seed, retries=retries, fmt=fmt, record=record,
-                               pictures=pictures, choices=choices, show_progress=show_progress, t_start=t_start)
+            records, reused, seal = _resume(rd, resolved, overrides, knobs.episodes)
+            _run_episodes(rd, parts, knobs, records, seal, show_progress)
+            results = _results(cfg, parts, knobs, records, reused=reused, seal=seal, rd=rd, choices=choices)
+            results["timings_s"]["wall"] = round(time.perf_counter() - t_start, 3)
+            rd.write_results(results)
     finally:
-        env.close()  # idempotent: also when the directory is refused or held by another run
+        parts.env.close()  # idempotent: also when the directory is refused or held by another run
+    m = results["metrics"]
+    log.info("occlusion: %d object(s) less than 95%% visible in the first image, in %d of %d episode(s)",
+             m["occluded_objects"], m["episodes_with_occlusion"], results["episodes"])
+    return results
 
 
-def _run_locked(rd: RunDir, resolved: dict[str, Any], overrides: list[str], cfg: DictConfig, task: RearrangeTask,
-                env: Any, segmenter: Any, matcher: Any, assigner: Any, *, episodes: int, seed: int, retries: int,
-                fmt: str, record: bool, pictures: bool, choices: dict[str, str] | None, show_progress: bool,
-                t_start: float) -> dict[str, Any]:
-    """:func:`run_rearrangement`'s work, with the run directory held."""
-    from objm.console import progress
-
+def _resume(rd: RunDir, resolved: dict[str, Any], overrides: list[str],
+            episodes: int) -> tuple[dict[int, dict[str, Any]], int, tuple[str, dict[str, Any]]]:
+    """Prepare the run directory: ``(finished episodes by index, how many are reused, the seal)``."""
     resumed = rd.prepare(resolved, overrides)
     path = rd.path / EPISODES
     seal = rd.seal_for(resolved)
     records = read_episodes(path, seal) if resumed else {}
     if not resumed and path.exists():
         path.unlink()
-    reused = len([i for i in records if i < episodes])
     if resumed and records:
         log.info("resuming %s: %d episode(s) already done", rd.path, len(records))
+    return records, len([i for i in records if i < episodes]), seal
+
+
+def _run_episodes(rd: RunDir, parts: _Parts, knobs: _Knobs, records: dict[int, dict[str, Any]],
+                  seal: tuple[str, dict[str, Any]], show_progress: bool) -> None:
+    """Run every episode not in ``records`` (adding it there and to ``episodes.jsonl`` as it ends)."""
+    from objm.console import progress
+
+    path = rd.path / EPISODES
     bar = progress()
-    job = bar.add_task("rearranging", total=episodes, completed=min(len(records), episodes))
+    job = bar.add_task("rearranging", total=knobs.episodes, completed=min(len(records), knobs.episodes))
     try:
         with bar if show_progress else nullcontext():
-            for i in range(episodes):
+            for i in range(knobs.episodes):
                 if i in records:
                     continue
-                rec, art = run_episode(env, task, segmenter, matcher, assigner, seed=seed, index=i,
-                                       grasp_retries=retries, record=record)
-                folder = rd.path / f"episode_{i:03d}"
-                if pictures:
-                    title = (f"episode {i}: {rec['objects_in_place']}/{rec['n_objects']} objects within "
-                             f"{task.success_m * 100:g} cm, matching {rec['matching']['correct']}/"
-                             f"{rec['matching']['valid']}{_occlusion_note(rec)}")
-                    save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title)
-                    save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct)
-                if record:
-                    save_rollout(folder / f"rollout.{fmt}", art.frames, fps=1.0 / (env.video_every * env.time_step))
-                    # robot.wrist_camera=true: one wrist view above each object before its grasp.
-                    save_rollout(folder / f"wrist.{fmt}", art.wrist, fps=1.0)
+                rec, art = run_episode(parts.env, parts.task, parts.segmenter, parts.matcher, parts.assigner,
+                                       seed=knobs.seed, index=i, grasp_retries=knobs.retries, record=knobs.record)
+                _save_pictures(rd.path / f"episode_{i:03d}", i, rec, art, parts, knobs)
                 append_line(path, json.dumps(seal_record(rec, *seal), separators=(",", ":")))
                 records[i] = rec
                 bar.update(job, advance=1)
@@ -179,33 +233,41 @@ def _run_locked(rd: RunDir, resolved: dict[str, Any], overrides: list[str], cfg:
                     len(records), path, rd.path)
         raise
     finally:
-        env.close()
-    done = [records[i] for i in sorted(records) if i < episodes]
-    results = summarise(done, task)
+        parts.env.close()
+
+
+def _save_pictures(folder: Path, i: int, rec: dict[str, Any], art: Any, parts: _Parts, knobs: _Knobs) -> None:
+    """``episode_NNN/``: the overview and matches pictures (``pictures``), the rollout videos (``record``)."""
+    if knobs.pictures:
+        title = (f"episode {i}: {rec['objects_in_place']}/{rec['n_objects']} objects within "
+                 f"{parts.task.success_m * 100:g} cm, matching {rec['matching']['correct']}/"
+                 f"{rec['matching']['valid']}{_occlusion_note(rec)}")
+        save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title)
+        save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct)
+    if knobs.record:
+        save_rollout(folder / f"rollout.{knobs.fmt}", art.frames, fps=parts.env.video_fps)
+        # robot.wrist_camera=true: one wrist view above each object before its grasp.
+        save_rollout(folder / f"wrist.{knobs.fmt}", art.wrist, fps=1.0)
+
+
+def _results(cfg: DictConfig, parts: _Parts, knobs: _Knobs, records: dict[int, dict[str, Any]], *, reused: int,
+             seal: tuple[str, dict[str, Any]], rd: RunDir, choices: dict[str, str] | None) -> dict[str, Any]:
+    """``results.json``: the metrics of the first ``episodes`` records and the run's header."""
+    done = [records[i] for i in sorted(records) if i < knobs.episodes]
+    results = summarise(done, parts.task)
+    matcher = parts.matcher
     results.update({
-        "schema_version": RESULTS_SCHEMA_VERSION,
-        "command": "rearrange",
-        "status": "complete",
-        "config_hash": seal[0],
-        "seed": seed,
+        # schema_version, command, status, config_hash, seed, choices, weights, run_dir, created, provenance
+        **results_header("rearrange", seed=knobs.seed, model=matcher, choices=choices, config_hash=seal[0],
+                         run_dir=rd.path),
         "robot": plugin_name(cfg.robot, "robot"),
         "segmenter": plugin_name(cfg.segmenter, "segmenter"),
         "matcher": plugin_name(cfg.matcher, "matcher"),
         "assigner": plugin_name(cfg.assigner, "assigner"),
         "matcher_config": plugin_config(cfg.matcher),
-        "choices": dict(choices or {}),
-        "weights": getattr(matcher, "weights_identity", None) or "none",
-        "paper": paper_row(plugin_name(cfg.matcher, "matcher"), plugin_config(cfg.matcher), task.setting),
+        "paper": paper_row(plugin_name(cfg.matcher, "matcher"), plugin_config(cfg.matcher), parts.task.setting),
         "episodes_reused": reused,
-        "run_dir": str(rd.path.resolve()),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "provenance": provenance(),
     })
-    results["timings_s"]["wall"] = round(time.perf_counter() - t_start, 3)
-    rd.write_results(results)
-    m = results["metrics"]
-    log.info("occlusion: %d object(s) less than 95%% visible in the first image, in %d of %d episode(s)",
-             m["occluded_objects"], m["episodes_with_occlusion"], results["episodes"])
     return results
 
 

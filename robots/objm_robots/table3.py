@@ -1,28 +1,42 @@
-"""The paper's Table III (real-robot matching accuracy), shipped as data, and its comparison.
+"""The paper's Table III (real-robot matching accuracy) and its comparison with simulated runs.
 
-``paper_table3.yaml`` holds the paper's figures; :func:`paper_row` finds the row of an
-objm matcher, and :func:`table3` lays out simulated runs beside them, row for row.
+The figures are the core's copy (``objm/reports/paper_tables.yaml``, read through
+:mod:`objm.reports.paper`, the one place objm keeps the paper's tables); :func:`paper_row`
+finds the row of an objm matcher, and :func:`table3` lays out simulated runs beside them,
+row for row.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
 from typing import Any, Iterable
 
 from objm.console import percent
-from objm.io.strict_yaml import load_yaml
+from objm.reports.paper import PAPER_MODELS, TABLES_FILE, paper_tables
 
 __all__ = ["PAPER_TABLE3", "paper_table", "paper_row", "table3"]
 
-PAPER_TABLE3 = Path(__file__).with_name("paper_table3.yaml")
+#: The file the figures come from (kept for callers of the old name).
+PAPER_TABLE3 = TABLES_FILE
 SETTINGS = ("same_instance", "cross_instance")
+_COLUMNS = {"same-instance": "same_instance", "cross-instance": "cross_instance"}
 
 
 @lru_cache(maxsize=1)
 def paper_table() -> dict[str, Any]:
-    """The shipped Table III: ``rows`` (paper row → setting → %) and ``matchers`` (objm name → row)."""
-    return load_yaml(PAPER_TABLE3)  # duplicate keys are an error
+    """Table III: ``rows`` (paper row → setting → %) and ``matchers`` (objm name → row).
+
+    ``clip_semfeat``/``clip_discrete`` are their -N rows (``labels=present``, the default);
+    -K rows are not in Table III.
+    """
+    data = paper_tables()["table3"]
+    settings = [_COLUMNS[c] for c in data["columns"]]
+    rows = {row: dict(zip(settings, values)) for row, values in data["rows"].items()}
+    matchers = {}
+    for key, row in PAPER_MODELS.items():
+        if row in rows and not key.endswith("-K"):
+            matchers[key.removesuffix("-N")] = row
+    return {"table": "III", "unit": "percent", "rows": rows, "matchers": matchers}
 
 
 def paper_row(matcher: str, config: dict[str, Any] | None, setting: str) -> dict[str, Any] | None:

@@ -2,6 +2,8 @@
 
 - :mod:`~objm_robots.panda.env`: :class:`~objm_robots.panda.env.PandaEnv`, the environment
   (the ``objm.robots`` entry point): a fresh simulation per episode, physics, sensing, primitives.
+- :mod:`~objm_robots.panda.settings`: its settings in groups (camera, physics, gripper, motion, grasp).
+- :mod:`~objm_robots.panda.pose`: object centres and yaws read from the simulation.
 - :mod:`~objm_robots.panda.robot`: the arm, its inverse kinematics on a kinematic twin.
 - :mod:`~objm_robots.panda.gripper`: the parallel-jaw hand, fingers coupled by a gear constraint.
 - :mod:`~objm_robots.panda.motion`: straight hand lines and joint moves, stepping physics.

@@ -11,26 +11,25 @@ arranges the scene, and a policy drives the arm through the primitives here
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Sequence
 
 import numpy as np
 import pybullet as p
 
-from objm.errors import ConfigError
 from objm_robots.grasping import Grasp, antipodal_grasp
-from objm_robots.panda.camera import RENDERERS, load_egl, overhead_camera, render_view, video_camera, wrist_camera
+from objm_robots.panda.camera import load_egl, overhead_camera, render_view, video_camera, wrist_camera
 from objm_robots.panda.gripper import MAX_WIDTH, Gripper
 from objm_robots.panda.motion import DEFAULT_TIME_LIMIT, Motion
 from objm_robots.panda.robot import HOME, PandaArm
+from objm_robots.panda.settings import GRASPS, PandaSettings
 from objm_robots.panda.timing import StageTimer
 from objm_robots.world import Catalogue, Render, Table, World
+from objm_robots.world.occlusion import visible_fractions
+from objm_robots.panda.pose import body_centre, centre_offset
 
 __all__ = ["PandaEnv", "StageTimer", "GRASPS"]
 
-#: Grasp methods of ``robot.grasp``.
-GRASPS = ("antipodal", "ggcnn")
 
 
 class PandaEnv:
@@ -38,40 +37,9 @@ class PandaEnv:
 
     Constructing it is cheap; :meth:`reset` builds each episode's simulation.
 
-    Args:
-        renderer: ``tiny`` (CPU TinyRenderer, deterministic, default) or ``egl``
-            (pybullet's EGL plugin, hardware OpenGL where a GPU driver offers it).
-        time_step: physics time step (seconds); fixed, so episodes are deterministic.
-        solver_iterations: constraint solver iterations per step (more holds grasps stiffer).
-        image_size: [width, height] of the overhead camera.
-        camera_height: height of the overhead camera above the table top (metres).
-        fov: its vertical field of view (degrees).
-        shadows: render shadows (about twice the render time with ``tiny``).
-        wrist_camera: also render a camera on the hand before each grasp (kept in the rollout).
-        wrist_image_size: [width, height] of the wrist camera.
-        base: [x, y, z] of the robot's base (the table is centred at the origin, top at z=0).
-        reach: [near, far] distances from the base (metres) between which the hand reaches
-            straight down to the table (measured with the IK for this arm; the planner
-            skips objects outside, and a move still fails cleanly where IK does).
-        gripper_force: squeezing force of the fingers (N).
-        gripper_speed: finger speed (m/s).
-        finger_friction: lateral friction of the finger pads.
-        object_friction: lateral friction of the objects (and the table).
-        object_mass: mass given to every object (kg), so grasps do not depend on the
-            assets' odd URDF masses (the football's is 10 kg).
-        rolling_friction: rolling and spinning friction of objects, so balls and lying
-            cylinders come to rest where they are put.
-        approach_speed: hand speed while descending to grasp or place and lifting (m/s).
-        transit_speed: hand speed between pick and place at the safe height (m/s).
-        safe_height: height above the table of transit moves (metres).
-        video_size: [width, height] of the rollout video camera (``record=true``).
-        video_every: physics steps between video frames.
-        grasp: ``antipodal`` (top-down antipodal grasps from depth and the mask, no
-            learning) or ``ggcnn`` (GG-CNN from ``ggcnn_weights``).
-        ggcnn_weights: path of a GG-CNN state dict (``.pt``/``.pth``/``.safetensors``).
-        device: where GG-CNN runs (``auto``, ``cpu``, ``cuda``…); the simulation runs on the CPU.
-        move_time_limit: longest arm move (simulated seconds); a longer one, like one to a
-            non-finite or unreachable target, fails (the episode records it and goes on).
+    Args: the flat ``robot.*`` keys of ``conf/robot/pybullet_panda.yaml`` (one comment each there),
+    sorted into groups and documented by :mod:`objm_robots.panda.settings`
+    (:class:`~objm_robots.panda.settings.PandaSettings`; :meth:`from_settings` takes the groups).
     """
 
     def __init__(
@@ -103,59 +71,41 @@ class PandaEnv:
         device: str | None = None,
         move_time_limit: float = DEFAULT_TIME_LIMIT,
     ) -> None:
-        if renderer not in RENDERERS:
-            raise ConfigError(f"robot.renderer={renderer!r} is not valid; use one of: {', '.join(RENDERERS)}")
-        for name, value in (("time_step", time_step), ("camera_height", camera_height), ("fov", fov),
-                            ("gripper_force", gripper_force), ("approach_speed", approach_speed),
-                            ("transit_speed", transit_speed), ("safe_height", safe_height),
-                            ("object_mass", object_mass), ("move_time_limit", move_time_limit)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
-                raise ConfigError(f"robot.{name}={value!r} must be a positive number")
-        self.renderer = renderer
-        self.time_step = float(time_step)
-        self.solver_iterations = int(solver_iterations)
-        self.image_size = _size(image_size, "image_size")
-        self.camera_height, self.fov, self.shadows = float(camera_height), float(fov), bool(shadows)
-        self.use_wrist_camera = bool(wrist_camera)
-        self.wrist_image_size = _size(wrist_image_size, "wrist_image_size")
-        if len(list(base)) != 3:
-            raise ConfigError(f"robot.base={base!r} must be [x, y, z] in metres")
-        self.base = tuple(float(v) for v in base)
-        r = list(reach)
-        if len(r) != 2 or not 0 <= float(r[0]) < float(r[1]):
-            raise ConfigError(f"robot.reach={reach!r} must be [near, far] metres with 0 <= near < far")
-        self.reach = (float(r[0]), float(r[1]))
-        self.gripper_force, self.gripper_speed = float(gripper_force), float(gripper_speed)
-        self.finger_friction, self.object_friction = float(finger_friction), float(object_friction)
-        self.object_mass, self.rolling_friction = float(object_mass), float(rolling_friction)
-        self.approach_speed, self.transit_speed = float(approach_speed), float(transit_speed)
-        self.safe_height = float(safe_height)
-        self.move_time_limit = float(move_time_limit)
-        if not math.isfinite(self.move_time_limit):
-            raise ConfigError(f"robot.move_time_limit={move_time_limit!r} must be a finite number of seconds")
-        self.video_size = _size(video_size, "video_size")
-        self.video_every = max(1, int(video_every))
-        if grasp not in GRASPS:
-            raise ConfigError(f"robot.grasp={grasp!r} is not valid; use one of: {', '.join(GRASPS)}")
-        self.grasp_method = grasp
-        self._grasper: Any = None
-        if grasp == "ggcnn":
-            if not ggcnn_weights:
-                raise ConfigError("robot.grasp=ggcnn needs the network's weights: robot.ggcnn_weights=PATH",
-                                  hint="a GG-CNN state dict (.pt/.safetensors), or use robot.grasp=antipodal")
-            from objm_robots.ggcnn import GGCNNGrasper
+        args = dict(locals())
+        del args["self"]
+        self._configure(PandaSettings.from_flat(**args))
 
-            # Loaded now, so that absent or wrong weights fail before any episode runs.
-            self._grasper = GGCNNGrasper(ggcnn_weights, device=str(device or "cpu"))
+    @classmethod
+    def from_settings(cls, settings: PandaSettings) -> "PandaEnv":
+        """The environment of grouped :class:`~objm_robots.panda.settings.PandaSettings`."""
+        return cls(**settings.flat())
+
+    def _configure(self, settings: PandaSettings) -> None:
+        """Keep the validated settings; load GG-CNN now, so that bad weights fail before any episode."""
+        self.settings = settings
+        cam, phys, motion = settings.camera, settings.physics, settings.motion
+        self.renderer, self.image_size, self.shadows = cam.renderer, cam.image_size, cam.shadows
+        self.time_step, self.video_every = phys.time_step, cam.video_every
+        self.base, self.reach = motion.base, motion.reach
+        self._grasper: Any = None
+        if settings.grasp.grasp == "ggcnn":
+            from objm_robots.grasping.ggcnn import GGCNNGrasper
+
+            self._grasper = GGCNNGrasper(settings.grasp.ggcnn_weights, device=str(settings.grasp.device or "cpu"),
+                                         max_width=MAX_WIDTH)
         self.timer = StageTimer()
         self.steps = 0
         self.world: World | None = None
+        #: The overhead camera of the episode (None before :meth:`reset`).
+        self.camera: Any = None
         self.arm: PandaArm | None = None
         self.gripper: Gripper | None = None
         self.record = False
         self.frames: list[np.ndarray] = []
         self.wrist_frames: list[np.ndarray] = []
         self._objects: list[int] = []
+        self._offsets: dict[int, np.ndarray] = {}
+        self._failure: str | None = None
         #: Why the last :meth:`plan_grasp` gave no grasp (None after one that gave a grasp).
         self.grasp_failure: str | None = None
 
@@ -180,17 +130,21 @@ class PandaEnv:
                       on_connect=load_egl if self.renderer == "egl" else None)
         cid = world.client
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.time_step, numSolverIterations=self.solver_iterations,
+        p.setPhysicsEngineParameter(fixedTimeStep=self.time_step, numSolverIterations=self.settings.physics.solver_iterations,
                                     deterministicOverlappingPairs=1, physicsClientId=cid)
-        p.changeDynamics(world.table_body, -1, lateralFriction=self.object_friction, physicsClientId=cid)
+        p.changeDynamics(world.table_body, -1, lateralFriction=self.settings.physics.object_friction, physicsClientId=cid)
         self.world = world
         self.arm = PandaArm(cid, self.base)
-        self.gripper = Gripper(cid, self.arm.body, force=self.gripper_force, speed=self.gripper_speed,
-                               friction=self.finger_friction)
-        self.camera = overhead_camera(self.image_size, self.camera_height, self.fov, table.top_z)
-        self.video_camera = video_camera(self.video_size, table.top_z)
-        self.motion = Motion(self, time_limit=self.move_time_limit)
+        self.gripper = Gripper(cid, self.arm.body, force=self.settings.gripper.gripper_force,
+                               speed=self.settings.gripper.gripper_speed,
+                               friction=self.settings.gripper.finger_friction)
+        self.camera = overhead_camera(self.image_size, self.settings.camera.camera_height, self.settings.camera.fov,
+                                      table.top_z)
+        self.video_camera = video_camera(self.settings.camera.video_size, table.top_z)
+        self.motion = Motion(self, time_limit=self.settings.motion.move_time_limit)
         self._objects = []
+        self._offsets = {}
+        self._failure = None
         return world
 
     def close(self) -> None:
@@ -215,6 +169,22 @@ class PandaEnv:
             raise RuntimeError("PandaEnv.reset() must be called first")
         return self.world.client
 
+    @property
+    def table(self) -> Table | None:
+        """The table of the episode (as given to :meth:`reset`; None before it)."""
+        return self.world.table if self.world is not None else None
+
+    @property
+    def failure(self) -> str | None:
+        """Why the last :meth:`plan_grasp`, :meth:`pick` or :meth:`place` failed (None: it did not,
+        or a pick missed without a refused move)."""
+        return self._failure
+
+    @property
+    def video_fps(self) -> float:
+        """Frames per simulated second of the rollout video (``record=true``)."""
+        return 1.0 / (self.video_every * self.time_step)
+
     # ---------------------------------------------------------------- objects and physics
     def activate(self, bodies: Sequence[int]) -> None:
         """Make ``bodies`` the dynamic objects of the scene; every other loaded object static.
@@ -234,13 +204,13 @@ class PandaEnv:
         for body in sorted(active):
             lo, hi = (np.array(x) for x in p.getAABB(body, -1, physicsClientId=cid))
             ext = np.maximum(hi - lo, 1e-3)
-            m = self.object_mass
+            m = self.settings.physics.object_mass
             # Inertia of the box around the object, for this mass (the URDFs' inertias belong
             # to their own masses, e.g. the 10 kg football).
             inertia = [m / 12 * (ext[1] ** 2 + ext[2] ** 2), m / 12 * (ext[0] ** 2 + ext[2] ** 2),
                        m / 12 * (ext[0] ** 2 + ext[1] ** 2)]
-            p.changeDynamics(body, -1, mass=m, localInertiaDiagonal=inertia, lateralFriction=self.object_friction,
-                             rollingFriction=self.rolling_friction, spinningFriction=self.rolling_friction,
+            p.changeDynamics(body, -1, mass=m, localInertiaDiagonal=inertia, lateralFriction=self.settings.physics.object_friction,
+                             rollingFriction=self.settings.physics.rolling_friction, spinningFriction=self.settings.physics.rolling_friction,
                              restitution=0.0, linearDamping=0.1, angularDamping=0.1, physicsClientId=cid)
         self._objects = sorted(active)
 
@@ -262,6 +232,32 @@ class PandaEnv:
             self.step()
             if until_still and k % 12 == 11 and self._still():
                 return
+
+    def settle_objects(self, bodies: Sequence[int], seconds: float) -> None:
+        """Make ``bodies`` the scene's objects (:meth:`activate`), let them come to rest
+        (:meth:`settle`), and fix the centre of each body not seen before in this episode
+        (the point :meth:`object_pose` follows).
+
+        Args:
+            bodies: body ids of the objects now on the table.
+            seconds: longest physics time to let them settle.
+        """
+        self.activate(bodies)
+        self.settle(seconds)
+        for body in bodies:
+            if int(body) not in self._offsets:
+                self._offsets[int(body)] = centre_offset(self.client, int(body))
+
+    def object_pose(self, body: int) -> tuple[np.ndarray, float]:
+        """World ``(3,)`` centre of an object (the point fixed by :meth:`settle_objects`) and its yaw.
+
+        Args:
+            body: the object's body id.
+
+        Returns:
+            ``(centre, yaw)``; yaw (radians) is the angle of the body's x axis in the table plane.
+        """
+        return body_centre(self.client, int(body), self._offsets[int(body)])
 
     def _still(self, tol: float = 2e-3) -> bool:
         cid = self.client
@@ -288,15 +284,28 @@ class PandaEnv:
         self.timer.add("rendering", time.perf_counter() - t0)
         return out
 
-    def observe(self) -> Render:
-        """An overhead RGB-D image of the table (send the arm :meth:`home` first)."""
-        return self.render(self.camera)
+    def observe(self, *, shadows: bool | None = None) -> Render:
+        """An overhead RGB-D image of the table (send the arm :meth:`home` first).
+
+        Args:
+            shadows: override the environment's shadow setting.
+        """
+        return self.render(self.camera, shadows=shadows)
+
+    def visible_fractions(self, bodies: Sequence[int], seg: np.ndarray) -> list[float]:
+        """Per body, the fraction of its pixels that an overhead ``seg`` (body ids) shows.
+
+        Each body is rendered alone from the overhead camera; the simulation's state is saved
+        before and restored after, bit for bit, with no physics step between
+        (:func:`objm_robots.world.occlusion.visible_fractions`).
+        """
+        return visible_fractions(self.client, list(bodies), seg, lambda: self.observe(shadows=False).seg)
 
     def observe_wrist(self) -> Render:
         """An RGB-D image from the camera on the hand, looking along the fingers."""
         assert self.arm is not None
         pos, orn = self.arm.link_pose(8)
-        return self.render(wrist_camera(self.wrist_image_size, pos, orn), shadows=False)
+        return self.render(wrist_camera(self.settings.camera.wrist_image_size, pos, orn), shadows=False)
 
     def plan_grasp(self, depth: np.ndarray, mask: np.ndarray, camera: Any, table_z: float) -> Grasp | None:
         """A top-down grasp of the object under ``mask`` (the configured method).
@@ -315,11 +324,11 @@ class PandaEnv:
             grasp = self._grasper(depth, mask, camera, table_z)
             why = self._grasper.failure or "GG-CNN found no grasp on the object"
         else:
-            grasp = antipodal_grasp(depth, mask, camera, table_z=table_z)
+            grasp = antipodal_grasp(depth, mask, camera, table_z=table_z, max_width=MAX_WIDTH)
             why = "no grasp fits the gripper"
         if grasp is not None and not grasp.finite():
             grasp, why = None, "the grasp has non-finite values"
-        self.grasp_failure = None if grasp is not None else why
+        self.grasp_failure = self._failure = None if grasp is not None else why
         return grasp
 
     # ---------------------------------------------------------------- primitives
@@ -338,23 +347,31 @@ class PandaEnv:
         Returns:
             True if something is held after lifting (the fingers did not close fully),
             False if the grasp missed or the pose is unreachable, not finite or too far
-            (``motion.failure`` says why).
+            (:attr:`failure` says why a move was refused); the hand is then opened again.
         """
+        held = self._pick(position, yaw, opening)
+        if not held:
+            self.gripper.open()  # type: ignore[union-attr]
+        self._failure = self.motion.failure
+        return held
+
+    def _pick(self, position: Sequence[float], yaw: float, opening: float) -> bool:
         assert self.gripper is not None
         self.motion.failure = None
         x, y, z = (float(v) for v in position)
-        top = self.world.table.top_z + self.safe_height  # type: ignore[union-attr]
+        top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
+        approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
         self.gripper.open(min(MAX_WIDTH, opening))
-        if not self.motion.line((x, y, top), yaw, self.transit_speed):
+        if not self.motion.line((x, y, top), yaw, transit):
             return False
-        if self.use_wrist_camera:
+        if self.settings.camera.wrist_camera:
             self.wrist_frames.append(self.observe_wrist().rgb)
-        if not self.motion.line((x, y, z), yaw, self.approach_speed):
-            self.motion.line((x, y, top), yaw, self.approach_speed)
+        if not self.motion.line((x, y, z), yaw, approach):
+            self.motion.line((x, y, top), yaw, approach)
             return False
         self.gripper.close()
         self._wait_fingers()
-        self.motion.line((x, y, top), yaw, self.approach_speed)
+        self.motion.line((x, y, top), yaw, approach)
         return self.holding()
 
     def place(self, position: Sequence[float], yaw: float, release_width: float) -> bool:
@@ -366,19 +383,29 @@ class PandaEnv:
             release_width: finger opening to release to (metres; a little wider than the object).
 
         Returns:
-            False if the place pose is unreachable (the object is still held), else True.
+            False if the place pose is unreachable (:attr:`failure` says why): the hand then
+            lets the object go where it is and physics runs 0.3 s; else True.
         """
+        placed = self._place(position, yaw, release_width)
+        if not placed:
+            self.gripper.open()  # type: ignore[union-attr]
+            self.settle(0.3, until_still=False)
+        self._failure = self.motion.failure
+        return placed
+
+    def _place(self, position: Sequence[float], yaw: float, release_width: float) -> bool:
         assert self.gripper is not None
         self.motion.failure = None
         x, y, z = (float(v) for v in position)
-        top = self.world.table.top_z + self.safe_height  # type: ignore[union-attr]
-        if not self.motion.line((x, y, top), yaw, self.transit_speed):
+        top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
+        approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
+        if not self.motion.line((x, y, top), yaw, transit):
             return False
-        if not self.motion.line((x, y, z), yaw, self.approach_speed):
+        if not self.motion.line((x, y, z), yaw, approach):
             return False
         self.gripper.open(min(MAX_WIDTH, release_width))
         self._wait_fingers(0.4)
-        self.motion.line((x, y, top), yaw, self.approach_speed)
+        self.motion.line((x, y, top), yaw, approach)
         return True
 
     def holding(self, min_width: float = 0.004) -> bool:
@@ -409,9 +436,4 @@ class PandaEnv:
         return list(self._objects)
 
 
-def _size(value: Sequence[int], name: str) -> tuple[int, int]:
-    vals = list(value) if not isinstance(value, str) else []
-    if len(vals) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 16 for v in vals):
-        raise ConfigError(f"robot.{name}={value!r} must be [width, height], two integers >= 16")
-    return int(vals[0]), int(vals[1])
 

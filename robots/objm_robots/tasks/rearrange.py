@@ -23,9 +23,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from objm.errors import ConfigError, DataError
-from objm_robots.tasks.base import OracleTarget, Task, body_centre, centre_offset
+from objm_robots.tasks.base import OracleTarget, Task
 from objm_robots.world import Render, Table, load_catalogue
-from objm_robots.world.occlusion import OCCLUDED_BELOW, sample_occluded_slots, visible_fractions
+from objm_robots.world.occlusion import OCCLUDED_BELOW, sample_occluded_slots
 from objm_robots.world.scene import sample_slots
 
 __all__ = ["RearrangeTask", "Episode", "SETTINGS", "GRASPABLE_CATALOGUE"]
@@ -63,7 +63,6 @@ class Episode:
         goal: the goal image (overhead RGB-D, seg of body ids).
         goal_seg: the goal image's seg as object indices (-1 = not an object).
         initial: the first image of the current scene.
-        offsets: each current object's centre offset in its body frame.
         occluder: index of the object placed to hide part of another (``None`` when the
             scene was drawn without occlusion); ``occluded``: that other object's index.
         visible_fractions: per current object, the fraction of its pixels that shows in
@@ -82,7 +81,6 @@ class Episode:
     goal: Render
     goal_seg: np.ndarray
     initial: Render | None = None
-    offsets: list[np.ndarray] = field(default_factory=list)
     occluder: int | None = None
     occluded: int | None = None
     visible_fractions: list[float] = field(default_factory=list)
@@ -151,7 +149,7 @@ class RearrangeTask(Task):
         """Build episode ``index``: goal scene → goal image, then the current scene.
 
         Args:
-            env: the :class:`~objm_robots.panda.env.PandaEnv` (a fresh simulation is started).
+            env: the robot backend (:class:`objm.protocols.RobotBackend`; a fresh simulation is started).
             seed: the run's seed.
             index: the episode index.
             record: record the rollout video.
@@ -173,7 +171,6 @@ class RearrangeTask(Task):
             goal_ids.append(c.instances[int(a)].id)
             cur_ids.append(c.instances[int(b)].id)
         world = env.reset(self.catalogue, self.table, record=record)
-        cid = world.client
         goal_scene = world.scene(goal_ids, self._slots(world, rng, goal_ids))
         # Each rearrangement of goal g draws its own current layout.
         cur_rng = self._rng(seed, 1, g, r)
@@ -186,21 +183,17 @@ class RearrangeTask(Task):
         cur_scene = world.scene(cur_ids, cur_slots)
 
         goal_bodies = [world.arrange(goal_scene)[i] for i in goal_ids]
-        env.activate(goal_bodies)
-        env.settle(self.settle_s)
-        offsets = {b: centre_offset(cid, b) for b in goal_bodies}
-        poses = [body_centre(cid, b, offsets[b]) for b in goal_bodies]
+        env.settle_objects(goal_bodies, self.settle_s)
+        poses = [env.object_pose(b) for b in goal_bodies]
         goal = env.observe()
         goal_seg = _object_seg(goal.seg, goal_bodies)
 
         bodies = [world.arrange(cur_scene)[i] for i in cur_ids]
-        env.activate(bodies)
-        env.settle(self.settle_s)
+        env.settle_objects(bodies, self.settle_s)
         ep = Episode(index=int(index), goal_index=g, rearrangement=r, labels=[c.name for c in chosen],
                      goal_instances=goal_ids, current_instances=cur_ids, bodies=bodies,
                      goal_centres=np.array([c for c, _ in poses]), goal_yaws=[y for _, y in poses],
                      goal=goal, goal_seg=goal_seg,
-                     offsets=[offsets.get(b) if b in offsets else centre_offset(cid, b) for b in bodies],
                      occluder=pair[1][0] if pair is not None else None,
                      occluded=pair[1][1] if pair is not None else None)
         self.episode = ep
@@ -216,14 +209,14 @@ class RearrangeTask(Task):
         no physics step between), so the simulation goes on as if nothing had been measured.
 
         Args:
-            env: the environment (its overhead camera and renderer).
+            env: the robot backend (its :meth:`~objm.protocols.RobotBackend.visible_fractions`).
             seg: a seg buffer of body ids from that camera (e.g. ``Episode.initial.seg``).
 
         Returns:
             One fraction per object, in object order (1.0 = nothing hides it).
         """
         bodies = self._require().bodies
-        fractions = visible_fractions(env.client, bodies, seg, lambda: env.render(env.camera, shadows=False).seg)
+        fractions = env.visible_fractions(bodies, seg)
         return [round(f, 4) for f in fractions]  # as recorded, so counts agree with the records
 
     def _occluded_slots(self, world: Any, rng: np.random.Generator, instances: list[str],
@@ -253,7 +246,7 @@ class RearrangeTask(Task):
     def errors(self, env: Any) -> np.ndarray:
         """Distance in the table plane (metres) of every object from its goal centre."""
         ep = self._require()
-        now = np.array([body_centre(env.client, b, o)[0] for b, o in zip(ep.bodies, ep.offsets)])
+        now = np.array([env.object_pose(b)[0] for b in ep.bodies])
         return np.linalg.norm(now[:, :2] - ep.goal_centres[:, :2], axis=1)
 
     def reward(self, env: Any) -> float:

@@ -27,8 +27,7 @@ import numpy as np
 from objm.weights.checkpoints import CheckpointMismatchError, UnreadableCheckpointError, load_into
 from objm.weights.checkpoints import load_state_dict as read_state_dict
 from objm.errors import ConfigError
-from objm_robots.grasping import FINGER_TIP_BELOW, Grasp, mask_points, principal_axes
-from objm_robots.panda.gripper import MAX_WIDTH
+from objm_robots.grasping.base import FINGER_TIP_BELOW, Grasp, mask_points, principal_axes
 
 __all__ = ["GGCNNGrasper", "build_ggcnn", "load_state_dict"]
 
@@ -92,6 +91,8 @@ class GGCNNGrasper:
 
     Args:
         weights: path of the state dict.
+        max_width: the gripper's widest opening (metres; the backend's, e.g. the Panda's
+            :data:`~objm_robots.panda.gripper.MAX_WIDTH`): no grasp opens wider.
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         margin: opening beyond the predicted width on each side (metres).
         pad_depth: how far below the object's top the pads' centre may go (metres).
@@ -106,7 +107,7 @@ class GGCNNGrasper:
     """
 
     def __init__(self, weights: str | Path, device: str = "cpu", margin: float = 0.01, pad_depth: float = 0.035,
-                 clearance: float = 0.004) -> None:
+                 clearance: float = 0.004, *, max_width: float) -> None:
         import torch
 
         from objm.embedding.devices import resolve_device
@@ -121,6 +122,7 @@ class GGCNNGrasper:
         self.device = resolve_device(device)
         self.net = net.to(self.device).eval()
         self.margin, self.pad_depth, self.clearance = float(margin), float(pad_depth), float(clearance)
+        self.max_width = float(max_width)
         self._torch = torch
 
     def predict(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -136,7 +138,7 @@ class GGCNNGrasper:
         return gaussian_filter(q, 2.0), gaussian_filter(angle, 2.0), gaussian_filter(width * 150.0, 1.0)
 
     def __call__(self, depth: np.ndarray, mask: np.ndarray, camera: Any, table_z: float) -> Grasp | None:
-        """The grasp on the object under ``mask`` (same call as :func:`~objm_robots.grasping.antipodal_grasp`).
+        """The grasp on the object under ``mask`` (called as :func:`~objm_robots.grasping.antipodal_grasp`).
 
         Returns:
             The :class:`~objm_robots.grasping.Grasp`, or ``None`` (with :attr:`failure` set)
@@ -183,7 +185,7 @@ class GGCNNGrasper:
         z = max(top - min(max(0.5 * height, 0.01), self.pad_depth), table_z + FINGER_TIP_BELOW + self.clearance)
         major, elongation = principal_axes(pts[:, :2])
         grasp = Grasp(position=(float(centre[0]), float(centre[1]), float(z)),
-                      yaw=math.atan2(y1 - y0, x1 - x0), opening=min(MAX_WIDTH, width + 2 * self.margin),
+                      yaw=math.atan2(y1 - y0, x1 - x0), opening=min(self.max_width, width + 2 * self.margin),
                       width=width, height=height, elongation=elongation, axis_yaw=major)
         if not grasp.finite():
             self.failure = "GG-CNN's grasp is not finite (the depth under it is invalid)"

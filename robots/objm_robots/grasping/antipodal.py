@@ -13,138 +13,25 @@ footprint higher than the finger tips, or under the palm higher than the palm).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-from typing import Any
 
 import cv2
 import numpy as np
 
-from objm_robots.panda.gripper import MAX_WIDTH
+from objm_robots.grasping.base import (FINGER_HALF_WIDTH, FINGER_OUTER, FINGER_TIP_BELOW, PALM_ABOVE,
+                                       PALM_HALF_LENGTH, PALM_HALF_WIDTH, Grasp, mask_points, principal_axes,
+                                       table_height)
 from objm_robots.world import Camera
 
-__all__ = ["Grasp", "antipodal_grasp", "mask_points", "principal_axes", "table_height"]
-
-# Panda hand geometry (measured from the URDF's collision meshes): the pads' tips are
-# 11 mm below the grasp-target point, and each finger reaches 31 mm outwards from its pad
-# and 15 mm either side of the closing line. The palm's underside is 35 mm above the grasp
-# point and spans 105 mm either way along the closing line, 36 mm across it: a tall
-# neighbour there stops the hand before the fingers reach a low object.
-FINGER_TIP_BELOW = 0.011
-FINGER_OUTER = 0.031
-FINGER_HALF_WIDTH = 0.015
-PALM_ABOVE = 0.035
-PALM_HALF_LENGTH = 0.105
-PALM_HALF_WIDTH = 0.036
-
-
-@dataclass(frozen=True)
-class Grasp:
-    """A top-down parallel-jaw grasp.
-
-    Attributes:
-        position: world position (metres) of the grasp point between the finger pads.
-        yaw: world direction (radians) the fingers close along.
-        opening: finger opening to approach with (metres).
-        width: the object's extent across the fingers (metres).
-        height: the object's top above the table (metres).
-        elongation: ratio of the principal axes' spreads (1 = round).
-        axis_yaw: direction of the major axis (radians), for turning the object on placing.
-        clear: True if no neighbour stands in the finger footprints.
-    """
-
-    position: tuple[float, float, float]
-    yaw: float
-    opening: float
-    width: float
-    height: float
-    elongation: float
-    axis_yaw: float
-    clear: bool = True
-
-    def finite(self) -> bool:
-        """Whether every number of the grasp is finite (a NaN grasp is no grasp)."""
-        values = (*self.position, self.yaw, self.opening, self.width, self.height, self.elongation, self.axis_yaw)
-        return len(self.position) == 3 and all(math.isfinite(float(v)) for v in values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data (JSON-able)."""
-        d = asdict(self)
-        d["position"] = [round(float(v), 5) for v in self.position]
-        return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in d.items()}
-
-
-def mask_points(depth: np.ndarray, mask: np.ndarray, camera: Camera, erode: int = 1) -> np.ndarray:
-    """World points of a mask's pixels.
-
-    Args:
-        depth: H×W metric depth.
-        mask: H×W bool.
-        camera: the camera that took ``depth``.
-        erode: pixels shaved off the mask's edge first (edge pixels mix object and table).
-
-    Returns:
-        (n, 3) world points (the un-eroded mask's if erosion leaves fewer than 5 pixels).
-    """
-    m = mask.astype(bool)
-    if erode > 0:
-        eroded = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=erode).astype(bool)
-        if eroded.sum() >= 5:
-            m = eroded
-    v, u = np.nonzero(m)
-    valid = depth[v, u] < camera.far * 0.999
-    return camera.pixel_to_world(u[valid], v[valid], depth[v[valid], u[valid]])
-
-
-def table_height(depth: np.ndarray, mask: np.ndarray, camera: Camera, ring: int = 6) -> float:
-    """The table's height around an object: the median height of a ring just outside its mask.
-
-    Args:
-        depth: H×W metric depth.
-        mask: the object's H×W bool mask.
-        camera: the camera.
-        ring: ring width in pixels.
-
-    Returns:
-        z of the supporting surface (metres).
-    """
-    m = mask.astype(np.uint8)
-    near = cv2.dilate(m, np.ones((3, 3), np.uint8), iterations=2)
-    far = cv2.dilate(m, np.ones((3, 3), np.uint8), iterations=2 + ring)
-    band = (far > 0) & (near == 0)
-    pts = mask_points(depth, band, camera, erode=0)
-    if len(pts) == 0:
-        return float(np.min(mask_points(depth, mask, camera, erode=0)[:, 2]))
-    # The lower half of the ring: neighbours standing in it are higher than the table.
-    z = np.sort(pts[:, 2])
-    return float(np.median(z[: max(1, len(z) // 2)]))
-
-
-def principal_axes(xy: np.ndarray) -> tuple[float, float]:
-    """Direction of the major axis of 2-D points and the ratio of the spreads.
-
-    Args:
-        xy: (n, 2) points.
-
-    Returns:
-        ``(yaw, elongation)``: the major axis's angle in radians, and
-        sqrt(major variance / minor variance) (1 for round shapes).
-    """
-    c = xy - xy.mean(axis=0)
-    cov = c.T @ c / max(1, len(c) - 1)
-    vals, vecs = np.linalg.eigh(cov)
-    major = vecs[:, 1]
-    elongation = math.sqrt(max(vals[1], 1e-12) / max(vals[0], 1e-12))
-    return math.atan2(major[1], major[0]), elongation
-
+__all__ = ["antipodal_grasp"]
 
 def antipodal_grasp(
     depth: np.ndarray,
     mask: np.ndarray,
     camera: Camera,
     *,
+    max_width: float,
     table_z: float | None = None,
     margin: float = 0.01,
-    max_opening: float = MAX_WIDTH,
     pad_depth: float = 0.035,
     clearance: float = 0.004,
     candidates: int = 12,
@@ -155,9 +42,10 @@ def antipodal_grasp(
         depth: H×W metric depth of the overhead camera.
         mask: the object's H×W bool mask in that image.
         camera: the camera.
+        max_width: the gripper's widest opening (metres; the backend's, e.g. the Panda's
+            :data:`~objm_robots.panda.gripper.MAX_WIDTH`).
         table_z: height of the surface it stands on; ``None`` measures it around the mask.
         margin: opening beyond the object's width on each side (metres).
-        max_opening: the gripper's widest opening.
         pad_depth: how far below the object's top the pads' centre may go (metres).
         clearance: least gap between the finger tips and the table.
         candidates: yaws tried (evenly over a half turn, the principal one first).
@@ -192,9 +80,9 @@ def antipodal_grasp(
         a, b = xy @ across, xy @ along
         width = float(a.max() - a.min())
         opening = width + 2 * margin
-        if opening > max_opening:
-            opening = max_opening
-            if width > max_opening - 0.004:
+        if opening > max_width:
+            opening = max_width
+            if width > max_width - 0.004:
                 continue  # it would not fit between the pads
         middle = across * (a.max() + a.min()) / 2 + along * (b.max() + b.min()) / 2
         # Along a long object the fingers may also close off its middle, away from a neighbour.

@@ -1,4 +1,10 @@
-"""``objm rearrange``: the simulated robot rearranges a table to match a goal image (Hydra-configured)."""
+"""``objm rearrange``: the simulated robot rearranges a table to match a goal image (Hydra-configured).
+
+A command plugin: objm's pyproject registers :func:`register` in the ``objm.commands``
+entry-point group, and ``objm.cli.app`` imports this module only when the command is
+looked up (its help, or a run); the robot itself (:mod:`objm_robots.runner`) only when
+a job runs. The core CLI imports nothing from ``objm_robots``.
+"""
 
 from __future__ import annotations
 
