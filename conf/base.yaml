@@ -43,8 +43,9 @@ hydra:
     chdir: false
   run:
     # One directory per run; choose it with hydra.run.dir=DIR (rerunning into it resumes).
-    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
+    # (outputs/… unless paths.output_dir is set: conf/paths/default.yaml)
+    dir: ${oc.select:paths.output_dir,outputs}/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     # objm <command> -m …: one sub-directory per job.
-    dir: outputs/${hydra.job.name}-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${oc.select:paths.output_dir,outputs}/${hydra.job.name}-multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

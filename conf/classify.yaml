@@ -7,11 +7,14 @@
 # the prompt set is the `prompts` group, as for objm run.
 defaults:
   - base
+  - paths: default
   - dataset: sim
   - matcher: clip_semfeat
   - prompts: template
   - optional experiment: null
   - _self_
+  # Machine-local settings (README "Local settings"), last so they win over the rest; absent: nothing.
+  - optional local: default
   - override hydra/job_logging: objm
 
 # A folder of crops, one sub-folder per class (DIR/<label>/<name>.png; a <name>.mask.png beside it,

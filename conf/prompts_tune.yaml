@@ -4,8 +4,11 @@
 #   objm prompts tune dataset=apc dataset.root=DIR --candidates pkg://objm_datasets/apc_descriptions.yaml
 defaults:
   - base
+  - paths: default
   - dataset: sim
   - matcher: clip_semfeat
   - prompts: template
   - optional experiment: null
   - _self_
+  # Machine-local settings (README "Local settings"), last so they win over the rest; absent: nothing.
+  - optional local: default

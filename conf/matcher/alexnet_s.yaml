@@ -1,10 +1,6 @@
+defaults:
+  - _self_
+  - /_model_options/matcher@_here_  # weights, allow_random_weights, device, batch_size, num_workers, precision, background, cache: conf/_model_options/matcher.yaml
+
 _name_: alexnet_s
 pretrained: IMAGENET1K_V1  # torchvision ImageNet weights tag (V1: what pretrained=True gave in the paper's time)
-weights: null  # a local checkpoint file or folder; wins over the cache (else: cache, then download unless offline)
-allow_random_weights: false  # true: random initialisation, no lookup or download (tests and speed measurements only)
-device: ${device}  # auto (cuda > mps > cpu), cpu, cuda, cuda:N or mps
-batch_size: 64  # crops per forward pass
-num_workers: null  # DataLoader preprocessing workers; null = several on a GPU, none on the CPU
-precision: auto  # auto (fp16 on CUDA, else fp32), fp32, fp16 or bf16
-background: keep  # keep: the crop as the dataset cut it; mask: pixels outside the mask painted the mean colour
-cache: true  # embed each unique crop once, through the on-disk embedding cache

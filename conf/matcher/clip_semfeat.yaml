@@ -1,3 +1,7 @@
+defaults:
+  - _self_
+  - /_model_options/matcher@_here_  # weights, allow_random_weights, device, batch_size, num_workers, precision, background, cache: conf/_model_options/matcher.yaml
+
 _name_: clip_semfeat
 model: ViT-B-32  # open_clip architecture, hf-hub:org/repo or local-dir:/path
 pretrained: openai  # open_clip pretrained tag (the paper's CLIP); ignored for hf-hub:/local-dir:
@@ -5,11 +9,3 @@ labels: present  # present: ground-truth labels of the objects present (-N, see 
 present: ${oc.select:fidelity.semfeat_present,both}  # (default both, set in base.yaml's fidelity block) with labels=present: both = labels of the objects present in both scenes (a target's label only if a source has it; the paper's Table I experiment); target = every target object's label (the paper's method section)
 prompts: ${oc.select:prompts,null}  # the prompt set (prompts=<name>); null = "A picture of a {}"
 normalise_semantic: false  # true: L2-normalise each semantic-feature row first (an ablation, not the paper's)
-weights: null  # a local checkpoint file or folder; wins over the cache (else: cache, then download unless offline)
-allow_random_weights: false  # true: random initialisation, no lookup or download (tests and speed measurements only)
-device: ${device}  # auto (cuda > mps > cpu), cpu, cuda, cuda:N or mps
-batch_size: 64  # crops per forward pass
-num_workers: null  # DataLoader preprocessing workers; null = several on a GPU, none on the CPU
-precision: auto  # auto (fp16 on CUDA, else fp32), fp32, fp16 or bf16
-background: keep  # keep: the crop as the dataset cut it; mask: pixels outside the mask painted the mean colour
-cache: true  # embed each unique crop once, through the on-disk embedding cache
