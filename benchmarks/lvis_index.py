@@ -109,7 +109,7 @@ def _peak_mb() -> float:
 def _child(mode: str, path: str, index_dir: str) -> None:
     """Run one step in this (fresh) process; print its seconds and peak RSS as JSON."""
     from objm_datasets.lvis import default_classes
-    from objm_datasets.lvis_index import load_or_build_index
+    from objm_datasets.lvis.index import load_or_build_index
 
     t = time.perf_counter()
     index, status, _ = load_or_build_index(path, default_classes(), 1024, index_dir=index_dir, show_progress=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,10 +13,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
-# Shared test helpers (tiny models, a local HTTP server, dataset fixtures) import by name.
-for _folder in ("helpers", "unit", "integration", "e2e"):
-    if str(TESTS / _folder) not in sys.path:
-        sys.path.insert(0, str(TESTS / _folder))
+# Shared test helpers (tiny models, a local HTTP server, dataset fixtures) import by name;
+# test modules never import each other. Fake plugin distributions live under tests/fakes/.
+if str(TESTS / "helpers") not in sys.path:
+    sys.path.insert(0, str(TESTS / "helpers"))
+FAKES = TESTS / "fakes"
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -100,84 +102,18 @@ def read_jsonl(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-TOY_PLUGIN_SOURCE = '''
-"""Test-only plugins: a fast synthetic dataset and a matcher that can be made to fail."""
-import time
-import numpy as np
-from objm.types import Crop, MatchingProblem, ProblemFailure
-from objm.errors import ConfigError
-
-COLOURS = {"red": (220, 30, 30), "green": (30, 200, 40), "blue": (30, 40, 220), "yellow": (230, 220, 30),
-           "cyan": (30, 210, 220), "magenta": (210, 40, 200), "orange": (240, 140, 20), "grey": (128, 128, 128)}
-
-
-class ToyDataset:
-    """Coloured squares: problem i depends only on (seed, i)."""
-
-    def __init__(self, n_way=4, n_problems=20, delay=0.0, size=12, fail_every=0):
-        self.classes = sorted(COLOURS)
-        if n_way > len(self.classes):
-            raise ConfigError(f"n_way={n_way} but dataset 'toy' has {len(self.classes)} classes; use n_way<={len(self.classes)}")
-        self.n_way, self.n_problems, self.delay, self.size = n_way, n_problems, delay, size
-        self.built = 0
-        self.fail_every = fail_every
-
-    def _crop(self, rng, label, key):
-        img = np.clip(np.array(COLOURS[label])[None, None, :] + rng.normal(0, 12, (self.size, self.size, 3)), 0, 255)
-        return Crop(image=img.astype(np.uint8), mask=np.ones((self.size, self.size), bool), label=label,
-                    instance=label, key=key)
-
-    def problem(self, seed, i):
-        rng = np.random.default_rng([seed, i])
-        labels = list(rng.choice(self.classes, self.n_way, replace=False))
-        order = rng.permutation(self.n_way)
-        source = [self._crop(rng, labels[j], f"toy:{seed}/{i}/s{j}") for j in order]
-        target = [self._crop(rng, lab, f"toy:{seed}/{i}/t{j}") for j, lab in enumerate(labels)]
-        self.built += 1
-        if self.delay:
-            time.sleep(self.delay)
-        return MatchingProblem(id=f"toy:{i:05d}", source=source, target=target, labels=self.classes)
-
-    def problems(self, seed, *, skip=None):
-        for i in range(self.n_problems):
-            if skip and f"toy:{i:05d}" in skip:
-                continue
-            if self.fail_every and i % self.fail_every == self.fail_every - 1:
-                yield ProblemFailure(id=f"toy:{i:05d}", reason="cannot read image", path=f"/data/{i}.png")
-                continue
-            yield self.problem(seed, i)
-
-
-class FlakyMatcher:
-    """Colour-mean matcher; a test sets `interrupt_at` to raise KeyboardInterrupt on that call."""
-    calls = 0
-    interrupt_at = 0  # set by tests, not by config: a resumed run must have the same config
-
-    def __init__(self, scale=1.0):
-        self.scale = scale
-
-    def similarity(self, source, target, labels):
-        FlakyMatcher.calls += 1
-        if FlakyMatcher.interrupt_at and FlakyMatcher.calls == FlakyMatcher.interrupt_at:
-            raise KeyboardInterrupt
-        ms = np.array([c.image.reshape(-1, 3).mean(0) for c in source])
-        mt = np.array([c.image.reshape(-1, 3).mean(0) for c in target])
-        return -self.scale * np.linalg.norm(mt[:, None] - ms[None], axis=-1)
-'''
-
-
 @pytest.fixture
 def toy_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """Install (on sys.path and PYTHONPATH) a fake distribution with the `toy` dataset and `flaky` matcher."""
+    """Install (on sys.path and PYTHONPATH) a fake distribution with the `toy` dataset and `flaky` matcher.
+
+    The distribution is tests/fakes/toy_plugins (the ``objm_toy_plugins`` package and its
+    ``*.dist-info``), copied to ``tmp_path / "site"``, which is returned; tests may add
+    more fake distributions there (:func:`make_fake_distribution`).
+    """
     from objm.registry import default_registry
 
     site = tmp_path / "site"
-    make_fake_distribution(
-        site, "objm-toy-plugins", "1.0",
-        {"objm.datasets": {"toy": "objm_toy_plugins:ToyDataset"},
-         "objm.matchers": {"flaky": "objm_toy_plugins:FlakyMatcher"}},
-        modules={"objm_toy_plugins.py": TOY_PLUGIN_SOURCE},
-    )
+    shutil.copytree(FAKES / "toy_plugins", site, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
     default_registry.cache_clear()

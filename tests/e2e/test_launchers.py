@@ -12,6 +12,8 @@ import yaml
 
 from conftest import read_jsonl, run_objm
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 # A toy dataset whose problems are built only once `parties` jobs have started them: run
 # one after the other, the first job would wait for a second that never starts and fail.
 # That proves parallel jobs without measuring time.
@@ -78,7 +80,6 @@ def test_joblib_sweep_runs_jobs_in_parallel_processes(cli, barrier_toy, tmp_path
 
 @pytest.mark.timeout(300)
 def test_submitit_local_sweep_runs_two_jobs(cli, toy_plugins, tmp_path):
-    pytest.importorskip("submitit", reason="hydra-submitit-launcher is not installed")
     sweep = tmp_path / "submitit"
     args = ["dataset=toy", "matcher=random,colour_hist", "n_problems=5", "plots=false"]
     proc = run_objm("run", "-m", *args, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5",

@@ -16,6 +16,8 @@ import pytest
 from conftest import read_jsonl
 from objm.errors import ConfigError
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 # Small images keep the tests fast. Three classes with a low, flat object (the domino) and
 # flat-topped taller ones, so that every scene has a pair the overhead camera can see
 # occluded (with the whole catalogue, only some scenes have one).
@@ -109,14 +111,14 @@ def test_occlusion_zero_hides_nothing(env, catalogue):
 
 
 def test_the_same_seed_gives_the_same_scene_and_measuring_leaves_physics_alone(catalogue, monkeypatch):
-    import objm_robots.tasks.rearrange as rearrange
+    import objm_robots.panda.env as backend  # the backend measures visibility (RobotBackend.visible_fractions)
     from objm_robots.panda.env import PandaEnv
 
     def build(measure: bool):
         env = PandaEnv(image_size=SIZE, shadows=False)
         try:
             if not measure:
-                monkeypatch.setattr(rearrange, "visible_fractions",
+                monkeypatch.setattr(backend, "visible_fractions",
                                     lambda client, bodies, seg, render: [1.0] * len(bodies))
             ep = _task(catalogue, 1.0).reset(env, seed=3, index=1)
             monkeypatch.undo()

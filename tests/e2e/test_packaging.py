@@ -17,6 +17,8 @@ import pytest
 from conftest import REPO, builtin_entry_points
 from objm.registry import KINDS
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 SETUPTOOLS = PYPROJECT["tool"]["setuptools"]
 SOURCE_ROOTS = ("toolkit", "plugins", "datasets", "robots", "conf")

@@ -10,6 +10,8 @@ import pytest
 
 from conftest import REPO, run_objm
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 README = (REPO / "README.md").read_text()
 
 

@@ -12,6 +12,8 @@ import pytest
 from conftest import read_jsonl
 from objm.config.compose import compose
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 # Small, shadow-free images keep the tests fast; the physics is the same as at full size.
 FAST = ["robot.image_size=[240,180]", "robot.shadows=false"]
 GT_RUN = ["matcher=ground_truth", "segmenter=sim_ground_truth", "scene.n_objects=3", "episodes=5", "seed=0", *FAST]

@@ -15,6 +15,8 @@ import yaml
 
 from conftest import REPO, run_objm
 
+pytestmark = pytest.mark.slow  # subprocesses, installs, launchers or PyBullet episodes
+
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -24,6 +24,9 @@ TINY_CLIP_CFG = {
     "vision_cfg": {"image_size": 32, "layers": 1, "width": 64, "patch_size": 16, "head_width": 32},
     "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
 }
+#: Command-line overrides that run a CLIP-backed matcher on ``TINY_CLIP`` (random weights, CPU).
+TINY_CLIP_OVERRIDES = [f"matcher.model={TINY_CLIP}", "matcher.pretrained=null", "matcher.allow_random_weights=true",
+                       "device=cpu"]
 #: timm's own tiny test architectures (random init only; they have published weights but we never fetch them).
 TINY_TIMM = "test_vit"
 

@@ -11,18 +11,18 @@ sweeps of three, as in its tote calibration.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from apc_fixture import shelf_poses, tote_poses, write_cam_info
 from conftest import read_jsonl
 from objm.errors import ConfigError, DataError
 from objm.types import MatchingProblem, ProblemFailure
 from objm_datasets.apc import ApcDataset
-from objm_datasets.apc_format import (
+from objm_datasets.apc.format import (
     APC_OBJECTS, decode_depth, encode_depth, find_scenes, parse_cam_info, read_depth,
 )
 
@@ -47,56 +47,6 @@ SCENES = {
 S1, S2, S3, S4 = ("office/test/shelf/scene-0001", "office/test/shelf/scene-0002",
                   "warehouse/competition/shelf/scene-0003", "warehouse/competition/shelf/scene-0004")
 T1, T2, T3 = "office/test/tote/scene-0001", "office/test/tote/scene-0002", "warehouse/competition/tote/scene-0003"
-
-
-def _pose(centre, forward):
-    f = np.asarray(forward, float) / np.linalg.norm(forward)
-    ref = np.array([0.0, 0.0, 1.0]) if abs(f[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    right = np.cross(f, ref)
-    right /= np.linalg.norm(right)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, np.cross(f, right), f, centre
-    return pose
-
-
-def shelf_poses():
-    """15 views: 3 rows × 5 columns, row by row in alternating direction (the sample scene's sweep)."""
-    poses = []
-    for k in range(15):
-        r = k // 5
-        c = k % 5 if r % 2 == 0 else 4 - k % 5
-        yaw, pitch = math.radians(25 - 12.5 * c), math.radians(10 * r)
-        forward = (math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch))
-        poses.append(_pose((1.15, -0.15 + 0.075 * c, 1.156 + 0.061 * r), forward))
-    return poses
-
-
-def tote_poses():
-    """18 views: six sweeps of three (positions and tilts of the toolbox's tote calibration)."""
-    groups = [(0.0, 0.0, 0), (0.41, 0.19, 46), (0.26, 0.0, 0), (0.67, 0.19, 46), (0.22, 0.09, -31), (0.58, 0.02, 5)]
-    poses = []
-    for y, z, tilt in groups:
-        for k in range(3):
-            yaw, t = math.radians(-15 * k), math.radians(tilt)
-            forward = (math.sin(yaw), -math.sin(t) * math.cos(yaw), -math.cos(t) * math.cos(yaw))
-            poses.append(_pose((0.095 * k, y, z + 0.03 * k), forward))
-    return poses
-
-
-def _matrix(rows) -> str:
-    return "".join("".join(f"{v:15.8e}\t " for v in row).rstrip(" ") + "\n" for row in rows)
-
-
-def write_cam_info(folder: Path, env: str, bin_id: str | None, objects: list[str], poses) -> None:
-    listed = ",".join(json.dumps(o) for o in objects)
-    text = f"# Environment: {env}\n# Bin ID: {bin_id or 'N/A'}\n# Objects: [{listed}]\n"
-    text += "\n# Color camera intrinsic matrix\n" + _matrix([[615.2, 0, 298.4], [0, 615.2, 247.5], [0, 0, 1]])
-    text += "\n# Depth camera intrinsic matrix\n" + _matrix([[477.6, 0, 314.2], [0, 477.6, 245.9], [0, 0, 1]])
-    text += "\n# Depth-to-color camera extrinsic matrix\n" + _matrix(np.eye(4))
-    text += "\n# Bin-to-world transformation matrix\n" + _matrix(np.eye(4))
-    for k, pose in enumerate(poses):
-        text += f"\n# Camera-to-world extrinsic matrix (camera pose) for frame-{k:06d}\n" + _matrix(pose)
-    (folder / "cam.info.txt").write_text(text)
 
 
 def colour(obj: str) -> tuple[int, int, int]:
@@ -333,6 +283,7 @@ def test_missing_or_unreadable_images_become_problem_failures(broken_bench):
 
 
 # ---------------------------------------------------------------- end to end
+@pytest.mark.slow
 @pytest.mark.parametrize("difficulty", ["easy", "medium", "hard", "hardest"])
 def test_objm_run_on_each_difficulty(cli, bench, tmp_path, difficulty):
     run_dir = tmp_path / "run"
@@ -357,6 +308,7 @@ def test_objm_run_on_each_difficulty(cli, bench, tmp_path, difficulty):
     assert f"│ {shown} " in out
 
 
+@pytest.mark.slow
 def test_objm_run_records_failures_and_aborts_above_the_rate(cli, broken_bench, tmp_path):
     run_dir = tmp_path / "run"
     code, _, err = cli("run", "matcher=colour_hist", "dataset=apc", f"dataset.root={broken_bench}",

@@ -9,9 +9,9 @@ import pytest
 
 from conftest import read_jsonl
 from objm.commands.classify import random_guess, rank_predictions, summarise
-from tiny_models import TINY_CLIP
+from tiny_models import TINY_CLIP_OVERRIDES
 
-TINY = [f"matcher.model={TINY_CLIP}", "matcher.pretrained=null", "matcher.allow_random_weights=true", "device=cpu"]
+TINY = TINY_CLIP_OVERRIDES
 TOY_CLASSES = ["blue", "cyan", "green", "grey", "magenta", "orange", "red", "yellow"]
 
 
@@ -116,7 +116,7 @@ def test_classify_a_folder_of_crops_per_class(cli, tiny_clip, tmp_path):
     assert (results["metrics"]["random_top1"], results["metrics"]["random_top5"]) == (0.5, 1.0)
     keys = {p["key"] for p in read_jsonl(tmp_path / "run" / "predictions.jsonl")}
     assert keys == {"crops:bowl/0.png", "crops:bowl/1.png", "crops:bowl/2.png", "crops:mug/0.png", "crops:mug/1.png"}
-    from objm.commands.crops import folder_crops
+    from objm.embedding.crops import folder_crops
 
     crops = {c.key: c for c in folder_crops(root).crops(set())}
     assert crops["crops:mug/0.png"].mask.sum() == 144 and crops["crops:mug/1.png"].mask.all()
@@ -131,6 +131,7 @@ def test_classify_needs_a_semantic_matcher(cli, toy_plugins, tmp_path):
     assert not (tmp_path / "run" / "config.yaml").exists()
 
 
+@pytest.mark.slow
 def test_a_prompt_sweep_then_report_puts_table_ii_beside_each_row(cli, toy_plugins, tiny_clip, tmp_path):
     sweep = tmp_path / "sweep"
     code, out, err = cli("classify", "-m", "prompts=template,ensemble", "dataset=toy", "n_problems=1", *TINY,
@@ -149,7 +150,7 @@ def test_a_prompt_sweep_then_report_puts_table_ii_beside_each_row(cli, toy_plugi
 
 
 def test_a_dataset_that_lists_its_crops_is_not_walked_problem_by_problem():
-    from objm.commands.crops import dataset_crops
+    from objm.embedding.crops import dataset_crops
     from tiny_models import make_crop
 
     class Listed:

@@ -61,6 +61,7 @@ def test_help_lists_the_commands(cli):
     assert code in (0, 2) and "Usage: objm" in out and "│ run " in out
 
 
+@pytest.mark.slow
 def test_help_imports_neither_hydra_nor_plugins():
     code = (
         "import json, sys\n"
@@ -78,6 +79,7 @@ def test_help_imports_neither_hydra_nor_plugins():
     assert json.loads(proc.stderr.rpartition("HEAVY=")[2]) == []
 
 
+@pytest.mark.slow
 def test_version_from_package_metadata(cli):
     code, out, _ = cli("--version")
     assert (code, out.strip()) == (0, f"objm {VERSION}")
@@ -113,6 +115,7 @@ def test_plugins_list_kind_filter(cli):
     assert "unknown plugin kind 'matchers'" in line and "matcher" in line
 
 
+@pytest.mark.slow
 def test_plugins_list_check_reports_a_broken_distribution(fake_plugins):
     site = fake_plugins("objm-fake-broken", "0.7",
                         {"objm.matchers": {"shattered": "objm_fake_broken:Matcher"}},
@@ -195,6 +198,7 @@ def test_config_groups_lists_kinds_and_marks_entry_point_only_options(cli, toy_p
 # --- run: one-line errors --------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_run_unknown_matcher_is_one_line_without_traceback(toy_plugins, tmp_path):
     proc = run_objm("run", "dataset=toy", "matcher=colour_hsit", f"hydra.run.dir={tmp_path / 'run'}")
     line = assert_one_line_error(proc.returncode, proc.stderr)
@@ -203,6 +207,7 @@ def test_run_unknown_matcher_is_one_line_without_traceback(toy_plugins, tmp_path
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_run_n_way_larger_than_the_dataset(toy_plugins, tmp_path):
     proc = run_objm("run", "dataset=toy", "n_way=20", f"hydra.run.dir={tmp_path / 'run'}")
     line = assert_one_line_error(proc.returncode, proc.stderr)
@@ -281,6 +286,7 @@ def test_run_unknown_parameter_added_with_plus(cli, toy_plugins, tmp_path):
     assert not (tmp_path / "run" / "results.json").exists()
 
 
+@pytest.mark.slow
 def test_run_bad_override_in_the_console_script(toy_plugins, tmp_path):
     for override in ("n_way=[", "matcher.bogus=1"):
         proc = run_objm("run", "dataset=toy", override, f"hydra.run.dir={tmp_path / 'run'}")
@@ -308,6 +314,7 @@ def test_run_ground_truth_is_perfect(cli, toy_plugins, tmp_path):
     assert yaml.safe_load((run_dir / "config.yaml").read_text())["matcher"] == {"_name_": "ground_truth", "by": "auto"}
 
 
+@pytest.mark.slow
 def test_run_console_script_end_to_end(toy_plugins, tmp_path):
     run_dir = tmp_path / "gt"
     proc = run_objm("run", "matcher=ground_truth", "dataset=toy", "n_problems=3", f"hydra.run.dir={run_dir}")

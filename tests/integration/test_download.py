@@ -128,6 +128,7 @@ def test_unresolvable_host_fails_at_once_without_retrying(tmp_path: Path) -> Non
     assert "objm-no-such-host.invalid" in str(err.value) and "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_killed_process_download_resumes(served: LocalServer, tmp_path: Path) -> None:
     """A download process killed mid-file leaves a .part that the next call completes."""
     big = os.urandom(6 << 20)

@@ -212,6 +212,7 @@ def _rewrite(path: Path, how: str, other: Path) -> None:
 
 @pytest.mark.parametrize("how", ["other_pixels", "other_pixels_same_comment", "missing_arrays",
                                  "another_entry", "garbage"])
+@pytest.mark.slow
 def test_damaged_render_entry_is_rendered_again(isolated_caches, cache_log, how):
     from objm_datasets.sim import SimDataset
 
@@ -293,6 +294,7 @@ RUN = ["run", "matcher=clip_visual", f"matcher.model={TINY_CLIP}", "matcher.pret
        "dataset.image_size=[128,96]", "dataset.difficulty=hardest", "device=cpu"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("what", ["embeddings", "renders"])
 def test_run_after_cache_corruption_equals_the_clean_run(cli, tiny_clip, isolated_caches, what):
     tmp = isolated_caches

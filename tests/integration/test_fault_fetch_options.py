@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from http_fixture import LocalServer
-from test_apc import shelf_poses, write_cam_info
+from apc_fixture import shelf_poses, write_cam_info
 
 from objm.cli.data_cmd import parse_options
 from objm.io.download import check_expectations, download_file, validate_fetch_options

@@ -17,7 +17,7 @@ from objm.errors import ConfigError, DataError
 from objm.types import MatchingProblem
 from objm.io.strict_yaml import DuplicateKeyError
 from objm_datasets.folder import FolderDataset
-from test_folder import build_folder
+from folder_fixture import build_folder
 
 
 @pytest.fixture

@@ -15,11 +15,10 @@ from typing import Literal, Optional
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import make_fake_distribution
 from objm.errors import ConfigError, DataError, PluginError
-
-torch = pytest.importorskip("torch")
 
 
 def _one_line(text: str) -> str:
@@ -65,7 +64,7 @@ def test_load_into_refuses_a_wrong_shape_safetensors_and_leaves_the_module_untou
 def test_wrong_shape_ggcnn_weights_name_file_tensor_and_shapes(tmp_path):
     from safetensors.torch import save_file
 
-    from objm_robots.ggcnn import build_ggcnn
+    from objm_robots.grasping.ggcnn import build_ggcnn
     from objm_robots.panda.env import PandaEnv
 
     state = {k: v.clone() for k, v in build_ggcnn().state_dict().items()}
@@ -140,7 +139,7 @@ class _Typed:
     ("anything", "whatever", True),  # no annotation and a None default: not checked
 ])
 def test_config_values_are_checked_against_the_constructor(key, value, ok):
-    from objm.config.plugin_args import check_arguments
+    from objm.plugin_args import check_arguments
 
     if ok:
         check_arguments("matcher", "typed", _Typed, {key: value})
@@ -218,7 +217,7 @@ def test_wrong_type_for_a_builtin_parameter(cli, tmp_path):
 
 # --------------------------------------------------------------------------- report metrics
 def test_report_with_an_unknown_metric_lists_the_valid_ones(cli, tmp_path):
-    from test_report import fake_run
+    from run_fixture import fake_run
 
     run = fake_run(tmp_path, "r1", correct=3, valid=10)
     code, out, err = cli("report", str(run), "--metric", "nosuch", "--out", str(tmp_path / "rep"))
@@ -236,7 +235,7 @@ def test_report_with_an_unknown_metric_lists_the_valid_ones(cli, tmp_path):
 def test_tuning_one_class_warns_that_it_cannot_be_tuned(cli, tiny_clip, tmp_path):
     import cv2
 
-    from test_prompt_tuning import TINY
+    from tiny_models import TINY_CLIP_OVERRIDES as TINY
 
     folder = tmp_path / "crops" / "red"
     folder.mkdir(parents=True)

@@ -62,6 +62,7 @@ def test_foreign_problems_file_is_refused_in_one_line_naming_both_configs(cli, t
     assert not (victim / "results.json").exists()  # seed 7's numbers are never reported as seed 0's
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("edit", ["counts", "consistent_forgery", "labels"])
 def test_edited_line_is_rescored_to_the_clean_metrics(cli, toy_plugins, tmp_path, edit):
     from objm.runs.resume import seal

@@ -9,13 +9,12 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import read_jsonl
 from objm.errors import ConfigError
 from objm_robots.grasping import Grasp
 from objm_robots.world import Camera
-
-torch = pytest.importorskip("torch")
 
 
 def _box_scene():
@@ -32,7 +31,7 @@ def _box_scene():
 def _nan_weights(path):
     from safetensors.torch import save_file
 
-    from objm_robots.ggcnn import build_ggcnn
+    from objm_robots.grasping.ggcnn import build_ggcnn
 
     save_file({k: torch.full_like(v, float("nan")) for k, v in build_ggcnn().state_dict().items()}, str(path))
     return path
@@ -135,3 +134,110 @@ def test_episode_with_nan_ggcnn_weights_finishes_and_records_failed_grasps(cli, 
     assert [e["error"] for e in record["events"]] == \
         ["GG-CNN's output is not finite on the object (NaN or infinite quality, angle or width)"] * 4
     assert not any(e["held"] for e in record["events"])
+
+
+# --------------------------------------------------------------------------- perception: crops put back by box
+class _CropOnly:
+    """A third-party segmenter with only the contract's ``segment`` (no ``masks``): crops with boxes."""
+
+    def __init__(self, objects, boxed=True):
+        self.objects, self.boxed = objects, boxed
+
+    def segment(self, rgb, depth=None, camera=None):
+        import dataclasses
+
+        from objm.method.cropping import crop_from_mask
+
+        crops = [crop_from_mask(rgb, m, key=f"third:{k}", padding=0.2, square=k == 1)
+                 for k, m in enumerate(self.objects)]
+        return crops if self.boxed else [dataclasses.replace(c, box=None) for c in crops]
+
+
+def _twins():
+    """Two identical red 4×3 blocks on grey, far apart (a template match finds the first for both)."""
+    rgb = np.full((24, 32, 3), 90, np.uint8)
+    objects = []
+    for y, x in ((3, 4), (15, 22)):
+        m = np.zeros((24, 32), bool)
+        m[y:y + 4, x:x + 3] = True
+        rgb[m] = (200, 30, 30)
+        objects.append(m)
+    return rgb, objects
+
+
+def test_a_crop_only_segmenters_masks_come_from_the_crop_boxes():
+    from objm.protocols import MaskSegmenter
+    from objm_robots.perception import segment_masks
+
+    rgb, objects = _twins()
+    seg = _CropOnly(objects)
+    assert not isinstance(seg, MaskSegmenter)
+    out = segment_masks(seg, rgb, np.ones((24, 32)), None, seg=np.zeros((24, 32), int))
+    assert [m.tolist() for m in out] == [m.tolist() for m in objects]
+
+
+def test_a_crop_without_a_box_from_a_crop_only_segmenter_is_a_clear_error():
+    from objm.errors import DataError
+    from objm_robots.perception import segment_masks
+
+    rgb, objects = _twins()
+    with pytest.raises(DataError, match=r"segmenter _CropOnly returned crop 'third:0' without a box.*set Crop\.box"):
+        segment_masks(_CropOnly(objects, boxed=False), rgb, np.ones((24, 32)), None)
+
+
+def test_the_seg_buffer_goes_only_to_masks_that_take_it():
+    from objm_robots.perception import segment_masks
+
+    rgb, objects = _twins()
+    got = []
+
+    class WithSeg:
+        def masks(self, rgb, depth=None, camera=None, *, seg=None):
+            got.append(seg)
+            return objects
+
+    class WithoutSeg:
+        def masks(self, rgb, depth=None, camera=None):
+            return [m.astype(np.uint8) for m in objects]
+
+    buffer = np.zeros((24, 32), int)
+    assert len(segment_masks(WithSeg(), rgb, None, None, seg=buffer)) == 2 and got[0] is buffer
+    out = segment_masks(WithoutSeg(), rgb, None, None, seg=buffer)
+    assert all(m.dtype == bool for m in out) and [m.tolist() for m in out] == [m.tolist() for m in objects]
+
+
+# --------------------------------------------------------------------------- episode: a failing matcher
+@pytest.mark.slow
+def test_an_episode_whose_matcher_fails_records_the_error_and_goes_on():
+    """A matcher returning S of the wrong shape: ``matching.error`` names it, nothing is matched (no
+    moves), every object is "matched to no goal", and the episode still finishes and is measured."""
+    from objm_plugins.assigners import HungarianAssigner
+    from objm_plugins.segmenters.sim_ground_truth import SimGroundTruthSegmenter
+    from objm_robots.episode import run_episode
+    from objm_robots.panda.env import PandaEnv
+    from objm_robots.tasks.rearrange import RearrangeTask
+
+    class WrongShape:
+        prepared = []
+
+        def prepare(self, crops):
+            WrongShape.prepared.append(len(crops))
+
+        def similarity(self, source, target, labels):
+            return np.zeros((len(source), len(target) + 1))
+
+    env = PandaEnv(image_size=(240, 180), shadows=False)
+    try:
+        record, art = run_episode(env, RearrangeTask(n_objects=2), SimGroundTruthSegmenter(), WrongShape(),
+                                  HungarianAssigner(), seed=0, index=0, matcher_name="wrong_shape")
+    finally:
+        env.close()
+    assert WrongShape.prepared == [4]  # [*source, *target], 2 + 2 crops
+    m = record["matching"]
+    assert m["error"] == ("matcher 'wrong_shape' returned a similarity of shape (2, 3) for problem 'rearrange:0/0'; "
+                          "expected (2, 2) (targets × sources)")
+    assert m["assignment"] == [-1, -1] and (m["correct"], m["valid"]) == (0, 2) and m["accuracy"] == 0.0
+    assert record["moves"] == 0 and record["segments"]["goal"] == record["segments"]["current"] == 2
+    assert [o["failure"] for o in record["objects"] if not o["success"]] == \
+        ["matched to no goal"] * (2 - record["objects_in_place"])
+    assert art.assignment == [-1, -1] and art.correct == [False, False]

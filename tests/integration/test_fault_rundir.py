@@ -42,6 +42,7 @@ def test_a_folder_with_a_config_yaml_of_its_own_is_refused(cli, toy_plugins, tmp
     assert (folder / "config.yaml").read_text() == "- not\n- objm\n"
 
 
+@pytest.mark.slow
 def test_empty_folder_hydra_leftovers_and_objm_run_directories_are_accepted(cli, toy_plugins, tmp_path):
     from objm.runs.rundir import refuse_foreign_dir
 

@@ -12,7 +12,7 @@ from lvis_fixture import expected_kept, make_lvis
 
 from objm.errors import ConfigError, DataError
 from objm.types import ProblemFailure
-from objm_datasets import lvis_index
+from objm_datasets.lvis import index as lvis_index
 from objm_datasets.lvis import LvisDataset, default_classes, read_class_list
 
 CLASSES = default_classes()

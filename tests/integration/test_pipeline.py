@@ -69,6 +69,7 @@ def test_metrics_are_micro_averaged_over_problems(cli, toy_plugins, tmp_path):
         assert hits == r["correct"]
 
 
+@pytest.mark.slow
 def test_same_seed_same_results_different_seed_differs(cli, toy_plugins, tmp_path):
     def run(seed, name):
         _run(cli, "dataset=toy", "matcher=random", "n_problems=30", f"seed={seed}", f"hydra.run.dir={tmp_path / name}")
@@ -129,6 +130,7 @@ def test_rerun_of_a_finished_run_scores_nothing(cli, toy_plugins, tmp_path):
     assert second["problems_scored"] == 0 and second["problems_reused"] == 6
 
 
+@pytest.mark.slow
 def test_killed_process_resumes_to_identical_metrics(toy_plugins, tmp_path):
     """A real SIGKILL part way through, then the same command again."""
     args = ["run", "dataset=toy", "matcher=colour_hist", "n_problems=60", "dataset.delay=0.05"]
@@ -177,6 +179,7 @@ def test_truncated_problem_line_is_dropped_and_recomputed(cli, toy_plugins, tmp_
     assert len(read_jsonl(jsonl)) == 12  # every line parses again
 
 
+@pytest.mark.slow
 def test_multirun_sweeps_into_one_directory_per_job(cli, toy_plugins, tmp_path):
     sweep = tmp_path / "sweep"
     out = _run(cli, "-m", "dataset=toy", "matcher=random,colour_hist", "n_way=2,4", "n_problems=5",
@@ -193,6 +196,7 @@ def test_multirun_sweeps_into_one_directory_per_job(cli, toy_plugins, tmp_path):
     assert "objm sweep: 4 job(s)" in out
 
 
+@pytest.mark.slow
 def test_multirun_range_sweep(cli, toy_plugins, tmp_path):
     sweep = tmp_path / "sweep"
     _run(cli, "-m", "dataset=toy", "matcher=random", "seed=range(0,3)", "n_problems=3", f"hydra.sweep.dir={sweep}")
@@ -200,6 +204,7 @@ def test_multirun_range_sweep(cli, toy_plugins, tmp_path):
     assert seeds == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_failed_sweep_job_does_not_stop_the_others(cli, toy_plugins, tmp_path):
     sweep = tmp_path / "sweep"
     code, out, err = cli("run", "-m", "dataset=toy", "matcher=random", "n_way=20,2", "n_problems=3",
@@ -287,7 +292,7 @@ def test_seed_out_of_range_is_a_one_line_error(cli, toy_plugins, tmp_path, seed)
 def test_largest_seed_is_accepted():
     from omegaconf import OmegaConf
 
-    from objm.commands.benchmark import MAX_SEED, validate_knobs
+    from objm.config.knobs import MAX_SEED, validate_knobs
 
     assert validate_knobs(OmegaConf.create({"n_way": 2, "n_problems": 1, "seed": MAX_SEED})).seed == 2**32 - 1
 

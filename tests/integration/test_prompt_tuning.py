@@ -16,7 +16,7 @@ from objm.prompts.tuning import Candidate, Embedded, tune_prompts
 from objm.types import Crop
 from objm_plugins.prompts.file import FilePrompts, read_prompt_file
 from objm_plugins.prompts.template import TemplatePrompts
-from tiny_models import TINY_CLIP
+from tiny_models import TINY_CLIP_OVERRIDES
 
 DIM = 8
 E = np.eye(DIM)
@@ -190,11 +190,12 @@ def test_untuned_classes_keep_their_current_prompts():
 
 
 
-TINY = [f"matcher.model={TINY_CLIP}", "matcher.pretrained=null", "matcher.allow_random_weights=true", "device=cpu"]
+TINY = TINY_CLIP_OVERRIDES
 TOY_CANDIDATES = {"red": ["a red square", "a tomato"], "green": ["a green square", "grass"],
                   "blue": ["a blue square"], "grey": ["a grey square", "concrete"]}
 
 
+@pytest.mark.slow
 def test_tune_on_the_simulated_dataset_writes_a_file_that_prompts_file_uses(cli, tiny_clip, tmp_path):
     cands = tmp_path / "cands.yaml"
     cands.write_text(yaml.safe_dump({"mug": ["a coffee mug", "a cup"], "duck": ["a rubber duck", "a yellow toy"],

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from conftest import REPO
+from run_fixture import fake_run
 
 PAPER_MD = REPO.parent / "shared" / "paper_tables.md"
 
@@ -42,26 +42,6 @@ def assert_nontrivial_png(path: Path, min_w: int = 200, min_h: int = 150) -> np.
 def has_colour(pixels: np.ndarray, hex_colour: str, tol: int = 30, at_least: int = 20) -> bool:
     rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
     return int((np.abs(pixels.astype(int) - rgb).max(axis=-1) <= tol).sum()) >= at_least
-
-
-def fake_run(root: Path, name: str, *, command: str = "run", dataset: str = "lvis", setting: str | None = None,
-             n_way: int | None = 8, matcher: str = "colour_hist", labels: str | None = None, correct: int = 3,
-             valid: int = 10, weights: str = "none", metrics: dict | None = None, choices: dict | None = None,
-             **extra) -> Path:
-    """A run directory as any objm command writes it (config.yaml, overrides.yaml, results.json)."""
-    run = root / name
-    run.mkdir(parents=True)
-    config = {"n_way": n_way, "seed": 0, "dataset": {"_name_": dataset, "setting": setting},
-              "matcher": {"_name_": matcher, **({"labels": labels} if labels else {})}}
-    (run / "config.yaml").write_text(yaml.safe_dump(config))
-    (run / "overrides.yaml").write_text("[]\n")
-    results = {"schema_version": 1, "command": command, "status": "complete",
-               "metrics": metrics or {"accuracy": correct / valid, "correct": correct, "valid": valid},
-               "n_problems": 10, "setting": setting, "n_way": n_way, "dataset": dataset, "matcher": matcher,
-               "choices": choices or {"dataset": dataset, "matcher": matcher}, "weights": weights, "shard": None,
-               **extra}
-    (run / "results.json").write_text(json.dumps(results))
-    return run
 
 
 def report(cli, *args: str) -> tuple[str, str]:
@@ -117,6 +97,7 @@ def test_shipped_paper_tables_are_well_formed():
 # --- report over real runs ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_report_over_a_toy_sweep_tabulates_results_with_missing_cells(cli, toy_plugins, tmp_path):
     sweep, extra = tmp_path / "sweep", tmp_path / "gt"
     code, _, err = cli("run", "-m", "dataset=toy", "matcher=random,colour_hist", "n_way=2,4", "n_problems=5",
@@ -157,6 +138,7 @@ def test_report_over_a_toy_sweep_tabulates_results_with_missing_cells(cli, toy_p
         assert_nontrivial_png(job / "plots" / "similarity_toy_00000.png", 150, 100)
 
 
+@pytest.mark.slow
 def test_sim_sweep_then_report_prints_the_table_and_writes_files_and_plots(cli, tmp_path):
     """The issue's check: two matchers × two settings on sim, then objm report."""
     sweep = tmp_path / "sweep"
@@ -191,6 +173,7 @@ def test_plots_false_writes_no_pngs(cli, toy_plugins, tmp_path):
     assert (tmp_path / "report" / "report.md").exists()
 
 
+@pytest.mark.slow
 def test_plot_problem_draws_a_chosen_problem_of_a_finished_run(cli, toy_plugins, tmp_path):
     args = ["run", "dataset=toy", "matcher=colour_hist", "n_problems=6", f"hydra.run.dir={tmp_path / 'run'}"]
     assert cli(*args)[0] == 0
@@ -331,6 +314,7 @@ def test_similarity_heat_map_shows_the_matrix(tmp_path):
     assert (np.abs(flat - [253, 231, 37]).max(axis=1) < 25).sum() > 100  # viridis' yellow: the high cells
 
 
+@pytest.mark.slow
 def test_objm_help_does_not_import_matplotlib():
     code = "import sys; from objm.cli.app import app; print('matplotlib' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

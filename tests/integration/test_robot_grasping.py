@@ -42,7 +42,7 @@ def _half_turn_equal(a: float, b: float, tol: float) -> bool:
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -1.2])
 def test_grasp_closes_across_the_narrow_side_at_the_centre(yaw):
     cam, depth, (mask,) = _box_scene([(0.05, -0.03, 0.12, 0.04, 0.03, yaw)])
-    g = antipodal_grasp(depth, mask, cam, table_z=0.0)
+    g = antipodal_grasp(depth, mask, cam, table_z=0.0, max_width=MAX_WIDTH)
     assert g is not None and g.clear
     # The fingers close along the box's width (perpendicular to its length) ...
     assert _half_turn_equal(g.yaw, yaw + math.pi / 2, math.radians(4))
@@ -58,26 +58,53 @@ def test_grasp_closes_across_the_narrow_side_at_the_centre(yaw):
 
 def test_object_wider_than_the_gripper_every_way_has_no_grasp():
     cam, depth, (mask,) = _box_scene([(0.0, 0.0, 0.1, 0.09, 0.04, 0.3)])
-    assert antipodal_grasp(depth, mask, cam, table_z=0.0) is None
+    assert antipodal_grasp(depth, mask, cam, table_z=0.0, max_width=MAX_WIDTH) is None
 
 
 def test_square_object_wider_than_the_opening_margin_is_still_grasped():
     cam, depth, (mask,) = _box_scene([(0.0, 0.0, 0.07, 0.07, 0.04, 0.0)])
-    g = antipodal_grasp(depth, mask, cam, table_z=0.0)
+    g = antipodal_grasp(depth, mask, cam, table_z=0.0, max_width=MAX_WIDTH)
     assert g is not None and g.opening == pytest.approx(MAX_WIDTH)
+
+
+def test_the_gripper_width_is_an_argument_of_the_planner():
+    # The 7 cm square box: a 6 cm gripper cannot close on it (7 > 6 - 0.4); a 10 cm one opens
+    # a 1 cm margin either side (7 + 2 = 9 cm) instead of its widest.
+    cam, depth, (mask,) = _box_scene([(0.0, 0.0, 0.07, 0.07, 0.04, 0.0)])
+    assert antipodal_grasp(depth, mask, cam, table_z=0.0, max_width=0.06) is None
+    g = antipodal_grasp(depth, mask, cam, table_z=0.0, max_width=0.10)
+    assert g is not None and g.opening == pytest.approx(g.width + 0.02) and g.width == pytest.approx(0.07, abs=0.006)
+    with pytest.raises(TypeError, match="max_width"):
+        antipodal_grasp(depth, mask, cam, table_z=0.0)  # no hidden default from a robot backend
+
+
+def test_grasping_imports_no_robot_backend():
+    """The planners take the width as an argument: no module of the package imports objm_robots.panda."""
+    import ast
+    from pathlib import Path
+
+    import objm_robots.grasping as pkg
+
+    folder = Path(pkg.__file__).parent
+    assert {p.name for p in folder.glob("*.py")} == {"__init__.py", "antipodal.py", "base.py", "ggcnn.py"}
+    for path in folder.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.startswith("objm_robots.panda") for n in names), (path.name, names)
 
 
 def test_neighbour_in_the_finger_footprint_turns_the_grasp():
     # A tall neighbour right beside the long side: closing across the width would put a finger on it.
     cam, depth, masks = _box_scene([(0.0, 0.0, 0.07, 0.045, 0.03, 0.0), (0.0, 0.055, 0.1, 0.03, 0.08, 0.0)])
-    g = antipodal_grasp(depth, masks[0], cam, table_z=0.0)
+    g = antipodal_grasp(depth, masks[0], cam, table_z=0.0, max_width=MAX_WIDTH)
     assert g is not None and g.clear
     assert not _half_turn_equal(g.yaw, math.pi / 2, math.radians(10))
 
 
 def test_table_height_is_measured_around_the_mask_when_not_given():
     cam, depth, (mask,) = _box_scene([(0.0, 0.0, 0.08, 0.04, 0.05, 0.2)])
-    g = antipodal_grasp(depth, mask, cam)
+    g = antipodal_grasp(depth, mask, cam, max_width=MAX_WIDTH)
     assert g is not None and g.height == pytest.approx(0.05, abs=0.003)
 
 
@@ -93,11 +120,12 @@ def panda():
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("instance", ["cube/blue", "duck/yellow", "football/orange", "mug/red",
                                       "wooden_block/natural", "bunny/green"])
 def test_pick_and_place_single_objects(panda, instance):
     """Grasp each object from the overhead depth image, carry it 25 cm and put it down there."""
-    from objm_robots.tasks.base import body_centre, centre_offset
+    from objm_robots.panda.pose import body_centre, centre_offset
     from objm_robots.world import Slot
     from objm_robots.world.scene import SceneSpec, place
 
@@ -112,7 +140,7 @@ def test_pick_and_place_single_objects(panda, instance):
     offset = centre_offset(env.client, body)
     start = body_centre(env.client, body, offset)[0]
     obs = env.observe()
-    g = antipodal_grasp(obs.depth, obs.seg == body, obs.camera, table_z=0.0)
+    g = antipodal_grasp(obs.depth, obs.seg == body, obs.camera, table_z=0.0, max_width=MAX_WIDTH)
     assert g is not None
     assert env.pick(g.position, g.yaw, g.opening), "the grasp missed"
     assert body_centre(env.client, body, offset)[0][2] > start[2] + 0.15  # lifted with the hand
@@ -129,8 +157,8 @@ def test_pick_and_place_single_objects(panda, instance):
 
 # --------------------------------------------------------------------------- GG-CNN (user weights)
 def test_ggcnn_grasps_from_a_state_dict_on_the_objects_mask(tmp_path):
-    torch = pytest.importorskip("torch")
-    from objm_robots.ggcnn import build_ggcnn
+    import torch
+    from objm_robots.grasping.ggcnn import build_ggcnn
     from objm_robots.panda.env import PandaEnv
 
     torch.manual_seed(0)
@@ -143,10 +171,15 @@ def test_ggcnn_grasps_from_a_state_dict_on_the_objects_mask(tmp_path):
     u, v = np.round(cam.project(np.array(g.position))[0]).astype(int)
     assert mask[v, u]  # the grasp centre is on the object
     assert 0 < g.opening <= MAX_WIDTH and g.height == pytest.approx(0.03, abs=0.003)
+    # The planner itself takes the gripper's width: a narrower gripper caps the opening there.
+    from objm_robots.grasping.ggcnn import GGCNNGrasper
+
+    narrow = GGCNNGrasper(path, device="cpu", max_width=0.01)(depth, mask, cam, 0.0)
+    assert narrow is not None and narrow.opening == pytest.approx(0.01) and narrow.position == g.position
 
 
 def test_ggcnn_without_usable_weights_fails_in_one_line(tmp_path):
-    torch = pytest.importorskip("torch")
+    import torch
     from objm.errors import ConfigError
     from objm_robots.panda.env import PandaEnv
 

@@ -9,6 +9,7 @@ import yaml
 
 from conftest import REPO
 from objm.errors import DataError, ObjmError
+from objm.method.cropping import paste_mask
 from objm.registry import create_plugin
 from objm.types import Crop
 from objm_robots.perception import annotate
@@ -83,6 +84,12 @@ def test_depth_tabletop_crops_follow_the_contract(scenes):
     assert all(c.key.startswith("depth_tabletop:") and c.label is None for c in crops)
     # Keys come from the image's content: the same image gives the same keys.
     assert [c.key for c in seg.segment(render.rgb, render.depth, render.camera)] == [c.key for c in crops]
+    # Each crop says where it was cut: its mask put back at its box is the segmenter's mask.
+    masks = seg.masks(render.rgb, render.depth, render.camera)
+    assert [paste_mask(c, render.rgb.shape).tolist() for c in crops] == [m.tolist() for m in masks]
+    for c in crops:
+        x0, y0, x1, y1 = c.box
+        assert np.array_equal(c.image, render.rgb[y0:y1, x0:x1])  # background=keep: the very pixels
 
 
 def test_depth_tabletop_needs_depth_and_camera(scenes):
@@ -103,6 +110,7 @@ def test_sim_ground_truth_reads_the_segmentation_buffer(scenes):
     assert len(seg.masks(render.rgb, seg=truth, ignore=[ids[0]])) == len(ids) - 1
     crops = seg.segment(render.rgb, seg=truth)
     assert [c.area for c in crops] == [int(m.sum()) for m in masks]
+    assert all(np.array_equal(paste_mask(c, render.rgb.shape), m) for c, m in zip(crops, masks))
     with pytest.raises(DataError, match="segmentation buffer"):
         seg.segment(render.rgb)
 

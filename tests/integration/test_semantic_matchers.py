@@ -159,10 +159,19 @@ def fidelity_default(value):
 def test_config_file_lists_every_constructor_keyword(name):
     import inspect
 
-    data = yaml.safe_load((REPO / "conf" / "matcher" / f"{name}.yaml").read_text())
+    from omegaconf import OmegaConf
+
+    from objm.config.compose import option_config
+
+    # The composed option (its own file plus conf/_model_options/ through its defaults list).
+    data = OmegaConf.to_container(option_config("matcher", name), resolve=False)
     assert list(data)[0] == "_name_" and data["_name_"] == name
     params = inspect.signature(default_registry().load("matcher", name)).parameters
     assert set(data) - {"_name_"} == set(params)
+    files = [REPO / "conf" / "matcher" / f"{name}.yaml", *sorted((REPO / "conf" / "_model_options").glob("*.yaml"))]
+    commented = {line.split(":")[0].strip() for f in files for line in f.read_text().splitlines()
+                 if " # " in line and not line.lstrip().startswith(("#", "- "))}
+    assert set(data) - {"_name_"} <= commented, "every constructor keyword has a commented config line"
     assert data["device"] == "${device}" and data["allow_random_weights"] is False and data["cache"] is True
     for key, value in data.items():
         if key not in ("_name_", "device", "prompts", "extractor"):
@@ -180,6 +189,7 @@ def test_clip_semfeat_is_the_default_matcher_with_the_template_prompts():
     assert cfg.matcher.prompts.template == "a photo of a {}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_MATCHERS)
 def test_random_weights_run_then_a_second_run_embeds_nothing(cli, toy_plugins, tiny_clip, tmp_path, name):
     args = ["run", f"matcher={name}", "matcher.allow_random_weights=true", "dataset=toy", "n_way=3",

@@ -50,6 +50,7 @@ def _merged(*dirs: Path):
     return runs[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dataset", ["toy", "indexed_toy"])
 def test_shards_merge_into_exactly_the_unsharded_metrics(cli, toy_plugins, indexed_toy, tmp_path, dataset):
     args = [f"dataset={dataset}", "matcher=random", "n_way=5", "n_problems=11", "plots=false"]
@@ -81,6 +82,7 @@ def test_other_shards_problems_are_never_built(cli, indexed_toy, tmp_path):
     assert results["dataset_problems"] == 12
 
 
+@pytest.mark.slow
 def test_sharded_sim_runs_merge_into_the_unsharded_run(cli, tmp_path):
     """The default dataset, whose shards skip other shards' renders by problem id."""
     args = ["dataset=sim", "matcher=colour_hist", "n_way=3", "n_problems=4", "dataset.image_size=[160,120]",
@@ -94,6 +96,7 @@ def test_sharded_sim_runs_merge_into_the_unsharded_run(cli, tmp_path):
     assert full["metrics"]["valid"] > 0
 
 
+@pytest.mark.slow
 def test_report_merges_shards_and_flags_a_missing_one(cli, toy_plugins, tmp_path):
     args = ["-m", "dataset=toy", "matcher=colour_hist", "n_problems=9", "plots=false"]
     code, _, err = cli("run", *args, "shard=0/3,1/3,2/3", f"hydra.sweep.dir={tmp_path / 'sweep'}")

@@ -15,6 +15,7 @@ import torch
 
 from conftest import run_objm
 from objm.errors import ConfigError, DataError
+from objm.method.cropping import paste_mask
 from objm.registry import create_plugin
 from objm_plugins.segmenters.uois import UOISSegmenter, camera_xyz
 from objm_plugins.segmenters.uois_cluster import GaussianMeanShift
@@ -127,7 +128,7 @@ def test_bare_and_safetensors_state_dicts_load_and_tod_rrn_closes_masks(tmp_path
     ("ggcnn", "segmenter.dsn_weights: .* is not a UOIS Depth Seeding Network checkpoint .*is missing"),
 ])
 def test_bad_checkpoints_are_one_line_errors(tiny_checkpoints, tmp_path, case, message):
-    from objm_robots.ggcnn import build_ggcnn
+    from objm_robots.grasping.ggcnn import build_ggcnn
 
     good_dsn = str(tiny_checkpoints / "DepthSeedingNetwork_3D_TOD_checkpoint.pth")
     good_rrn = str(tiny_checkpoints / "RRN_OID_checkpoint.pth")
@@ -231,6 +232,7 @@ class IdentityRRN(torch.nn.Module):
         return (m[:, 0] * 2 - 1) * 10
 
 
+@pytest.mark.slow
 def test_pipeline_around_perfect_networks_gives_the_true_masks(scene):
     render, truth = scene
     dsn, rrn = OracleDSN(truth), IdentityRRN()
@@ -248,6 +250,7 @@ def test_pipeline_around_perfect_networks_gives_the_true_masks(scene):
     assert set(np.unique(result.foreground)) <= {1, 2}
     crops = seg.segment(render.rgb, render.depth, render.camera)
     assert [c.key.split("/")[0].split(":")[0] for c in crops] == ["uois"] * len(masks)
+    assert all(np.array_equal(paste_mask(c, render.rgb.shape), m) for c, m in zip(crops, masks))  # Crop.box
 
 
 def test_overlapping_refinements_go_to_the_nearer_object():
@@ -286,6 +289,7 @@ def test_needs_depth_and_camera(scene):
         seg.masks(render.rgb, render.depth, object())
 
 
+@pytest.mark.slow
 def test_loaded_checkpoints_run_end_to_end(tiny_checkpoints, scene):
     render, _ = scene
     seg = create_plugin("segmenter", "uois", checkpoint_dir=str(tiny_checkpoints), device="cpu", min_area=200)
@@ -295,6 +299,7 @@ def test_loaded_checkpoints_run_end_to_end(tiny_checkpoints, scene):
 
 
 # ---------------------------------------------------------------- the command
+@pytest.mark.slow
 def test_rearrange_without_checkpoints_is_a_one_line_error(tmp_path):
     res = run_objm("rearrange", "segmenter=uois", f"hydra.run.dir={tmp_path / 'run'}")
     assert res.returncode == 2
@@ -316,6 +321,7 @@ def test_config_file_options_are_the_constructors(tiny_checkpoints):
                                                                                        0.25)
 
 
+@pytest.mark.slow
 def test_rearrange_with_checkpoints_runs_to_the_end_and_reports(tiny_checkpoints, tmp_path):
     """Random tiny networks find nothing useful; the episode still ends and says why."""
     import json

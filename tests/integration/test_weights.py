@@ -113,6 +113,7 @@ def test_run_without_weights_fails_before_any_work(cli, toy_plugins, tmp_path, n
     assert not (run_dir / "results.json").exists() and not (run_dir / "problems.jsonl").exists()
 
 
+@pytest.mark.slow
 def test_default_run_offline_on_sim_exits_2_in_seconds(tmp_path):
     """The issue's done criterion, as a user types it (a subprocess, the real sim dataset)."""
     proc = run_objm("run", "dataset=sim", f"hydra.run.dir={tmp_path / 'run'}",
@@ -270,6 +271,7 @@ def test_models_list_shows_every_model_backed_plugin(cli, wide_console):
     assert "colour_hist" not in out and "│ no " in out
 
 
+@pytest.mark.slow
 def test_models_pull_and_list_through_the_cli(cli, tmp_path, monkeypatch, wide_console):
     import objm.weights.sources as sources
 

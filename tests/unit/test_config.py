@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from conftest import REPO, builtin_entry_points
 from objm.errors import ConfigError, ObjmError
 from objm.config.compose import TOP_LEVEL_KNOBS, compose, group_options, list_groups
-from objm.commands.benchmark import build_plugin
+from objm.config.plugins import build_plugin
 from objm.registry import KINDS
 
 
@@ -41,7 +41,8 @@ def test_groups_cover_every_plugin_kind_and_the_shipped_tree():
     assert set(KINDS) <= set(groups)
     assert "hydra" not in groups and not any(g.startswith("hydra/job_logging") for g in groups)
     assert "basic" in groups["hydra/launcher"]  # Hydra's launchers are choices objm documents
-    for folder in sorted(p for p in (REPO / "conf").iterdir() if p.is_dir() and p.name not in ("hydra", "local")):
+    for folder in sorted(p for p in (REPO / "conf").iterdir() if p.is_dir() and p.name not in ("hydra", "local")
+                         and not p.name.startswith("_")):  # conf/_model_options: shared pieces, no group
         shipped = sorted(f.stem for f in folder.glob("*.yaml"))
         assert set(shipped) <= set(groups[folder.name]), folder.name
     assert groups["experiment"] == sorted(groups["experiment"])
@@ -50,8 +51,6 @@ def test_groups_cover_every_plugin_kind_and_the_shipped_tree():
 
 @pytest.mark.parametrize(("group", "option"), GROUP_OPTIONS, ids=[f"{g}={o}" for g, o in GROUP_OPTIONS])
 def test_every_option_of_every_group_composes(toy_plugins, group, option):
-    if (group, option) == ("dataset", "sim"):
-        pytest.importorskip("objm_datasets.sim", reason="objm_datasets.sim is not written yet")
     overrides = [_override(group, option)]
     if group != "dataset":
         overrides.append("dataset=toy")  # keep the (slow, maybe unwritten) sim dataset out of it

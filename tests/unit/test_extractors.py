@@ -24,6 +24,7 @@ def _model_extractors() -> list[str]:
 TINY = {"clip": {"model": TINY_CLIP, "pretrained": None}, "timm": {"model": TINY_TIMM}}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", _model_extractors())
 def test_every_model_extractor_embeds_normalised_features(name, tiny_clip):
     extractor = default_registry().create("extractor", name, allow_random_weights=True, device="cpu",

@@ -25,7 +25,7 @@ from objm.io.images import (DEFAULT_MAX_PIXELS, MAX_PIXELS_ENV, ImageFileError, 
                          max_image_pixels, read_image)
 from objm_datasets._files import read_raw, read_rgb
 from objm_datasets.folder import FolderDataset
-from test_folder import build_folder
+from folder_fixture import build_folder
 
 BIG = 30000  # 900 Mpx declared
 
@@ -145,7 +145,7 @@ def test_dataset_readers_refuse_without_decoding(tmp_path, no_decode):
 
 
 def test_a_crop_folder_with_a_huge_crop_fails_in_one_line(tmp_path, no_decode):
-    from objm.commands.crops import folder_crops
+    from objm.embedding.crops import folder_crops
 
     (tmp_path / "crops" / "mug").mkdir(parents=True)
     huge_png(tmp_path / "crops" / "mug" / "a.png")

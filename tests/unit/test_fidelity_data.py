@@ -24,7 +24,7 @@ from objm.method.cropping import check_crop_options, crop_from_mask, square_wind
 from objm.errors import ConfigError
 from objm.registry import create_plugin
 from objm_datasets.apc import DESCRIPTIONS_FILE, ApcDataset
-from objm_datasets.apc_format import APC_OBJECTS, THRESHOLD_PATTERN, find_scenes, object_masks, read_threshold
+from objm_datasets.apc.format import APC_OBJECTS, THRESHOLD_PATTERN, find_scenes, object_masks, read_threshold
 from objm_plugins.prompts.ensemble import PAPER_TEMPLATES
 from objm_plugins.prompts.template import TemplatePrompts
 

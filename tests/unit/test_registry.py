@@ -92,6 +92,7 @@ def test_discovery_reads_metadata_only(fake_plugins):
     assert "objm_fake_zz" not in sys.modules
 
 
+@pytest.mark.slow
 def test_import_objm_and_list_plugins_imports_no_heavy_module(fake_plugins):
     """``import objm; objm.list_plugins()`` imports neither torch, Hydra, nor any plugin module."""
     site = fake_plugins("objm-fake-bomb", "0.2", {"objm.matchers": {"bomb": "objm_fake_bomb:Bomb"}},
@@ -251,12 +252,6 @@ def test_pyproject_declares_builtins():
     assert ("matcher", "colour_hist", "objm_plugins.matchers.colour_hist:ColourHistMatcher") in BUILTINS
 
 
-def _skip_unwritten(kind: str, value: str) -> None:
-    # The sim dataset is being written elsewhere; its module may not exist yet.
-    if (kind, value.partition(":")[0]) == ("dataset", "objm_datasets.sim"):
-        pytest.importorskip("objm_datasets.sim", reason="objm_datasets.sim is not written yet")
-
-
 @pytest.mark.parametrize(("kind", "name", "value"), BUILTINS, ids=[f"{k}/{n}" for k, n, _ in BUILTINS])
 def test_builtin_is_registered_by_objm(kind, name, value):
     from importlib.metadata import version
@@ -279,10 +274,11 @@ def test_builtin_loads_and_constructs_with_its_shipped_yaml(kind, name, value, m
     was still accepted, which is what this test checks.
     """
     monkeypatch.setenv("OBJM_OFFLINE", "1")  # never download weights from a test
-    _skip_unwritten(kind, value)
     path = REPO / "conf" / kind / f"{name}.yaml"
     assert path.is_file(), f"built-in {kind} {name!r} ships no {path.relative_to(REPO)}"
-    node = OmegaConf.load(path)
+    from objm.config.compose import option_config
+
+    node = option_config(kind, name)  # composed: conf/_model_options/ comes through its defaults list
     assert node.get("_name_") == name == path.stem
     # Resolve ${seed} and friends against the shipped top-level knobs.
     base = OmegaConf.load(REPO / "conf" / "base.yaml")

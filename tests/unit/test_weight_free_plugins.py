@@ -301,7 +301,12 @@ CONFIGS = {
 def test_config_files_match_entry_points_and_constructors(group, rel):
     path = ROOT / "conf" / rel
     text = path.read_text()
-    data = yaml.safe_load(text)
+    from omegaconf import OmegaConf
+
+    from objm.config.compose import option_config
+
+    # The composed option, as a run sees it (a defaults list may pull shared keys in).
+    data = OmegaConf.to_container(option_config(path.parent.name, path.stem), resolve=False)
     assert list(data)[0] == "_name_" and data["_name_"] == path.stem
     eps = {ep.name: ep for ep in entry_points(group=f"objm.{group}")}
     cls = eps[path.stem].load()

@@ -223,7 +223,7 @@ class Registry:
             PluginError: the constructor failed on the values (exit code 2).
         """
         from objm.errors import ObjmError, PluginError
-        from objm.config.plugin_args import check_arguments
+        from objm.plugin_args import check_arguments
 
         cls = self.load(kind, name)
         kwargs = {k: v for k, v in config.items() if not str(k).startswith("_")}

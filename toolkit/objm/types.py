@@ -26,6 +26,14 @@ class Crop:
         label: semantic class name where known (ground truth).
         instance: instance id where known (same-instance settings).
         key: stable, unique id, e.g. ``"lvis:ann/123456"``; the cache and trace key.
+        box: where the crop was cut from its source image, ``(x0, y0, x1, y1)`` in that
+            image's pixels, after padding, ``x1``/``y1`` exclusive: ``image`` is
+            ``source[y0:y1, x0:x1]`` (with the crop's background fill). A square crop of an
+            object longer than the image's shorter side may reach past the image (negative
+            or beyond its size; those pixels are fill). None where unknown (a crop read
+            from a file, a third-party segmenter's). Not part of the crop's identity: the
+            embedding cache keys on ``key`` and the pixels only. Optional extension of the
+            DESIGN contract.
     """
 
     image: np.ndarray
@@ -33,6 +41,7 @@ class Crop:
     label: str | None
     instance: str | None
     key: str
+    box: tuple[int, int, int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.image.ndim != 3 or self.image.shape[2] != 3 or self.image.dtype != np.uint8:
@@ -45,6 +54,17 @@ class Crop:
                 f"crop {self.key!r}: mask must be H×W bool matching the image "
                 f"{self.image.shape[:2]}, got shape {self.mask.shape} dtype {self.mask.dtype}"
             )
+        if self.box is not None:
+            box = tuple(self.box)
+            if len(box) != 4 or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in box):
+                raise ValueError(f"crop {self.key!r}: box must be four integers (x0, y0, x1, y1), got {self.box!r}")
+            x0, y0, x1, y1 = (int(v) for v in box)
+            object.__setattr__(self, "box", (x0, y0, x1, y1))
+            if (x1 - x0, y1 - y0) != (self.image.shape[1], self.image.shape[0]):
+                raise ValueError(
+                    f"crop {self.key!r}: box {self.box} (x0, y0, x1, y1) must span the image's "
+                    f"{self.image.shape[1]}×{self.image.shape[0]} pixels"
+                )
 
     @property
     def area(self) -> int:

@@ -1,13 +1,13 @@
 """``apc``: the MIT-Princeton APC 2016 "Shelf & Tote" benchmark, in the paper's four settings.
 
 ``objm run dataset=apc dataset.root=DIR dataset.difficulty=easy|medium|hard|hardest``
-on the data as published (:mod:`objm_datasets.apc_format` documents the format and
+on the data as published (:mod:`objm_datasets.apc.format` documents the format and
 where it was read; ``objm data fetch apc`` downloads it). A problem is a pair of
 images — a source frame and a target frame — and its crops are the objects visible
 in each (ground-truth ``segm`` masks, at least ``min_area`` pixels). APC objects are
 unique products, so the name is both label and instance: ``match_by="instance"``,
 and ``labels`` are the 39 names. Which pairs each difficulty holds is defined in
-:mod:`objm_datasets.apc_pairs`.
+:mod:`objm_datasets.apc.pairs`.
 
 Sampling: every candidate pair is enumerated in a fixed order; a seeded permutation
 picks ``n_problems`` of them (all, if fewer). Problem ``i`` depends only on (seed,
@@ -36,11 +36,11 @@ from objm.errors import ConfigError, DataError
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
 from objm_datasets._files import ImageFileError, crop_tag, did_you_mean, read_rgb
-from objm_datasets.apc_format import (
+from objm_datasets.apc.format import (
     APC_OBJECTS, COLOR_PATTERN, DEFAULT_MASK_PATTERN, ApcScene, find_scenes, mask_path,
     object_masks, visibility_index,
 )
-from objm_datasets.apc_pairs import DIFFICULTIES, Candidate, candidates, valid_frame_pairs, visible_sets
+from objm_datasets.apc.pairs import DIFFICULTIES, Candidate, candidates, valid_frame_pairs, visible_sets
 
 __all__ = ["ApcDataset", "APC_OBJECTS", "DIFFICULTIES", "BENCHMARK_URL", "DESCRIPTIONS_FILE", "default_root"]
 
@@ -50,7 +50,7 @@ log = logging.getLogger("objm.datasets.apc")
 #: server holds the training set as .../downloads/training.zip).
 BENCHMARK_URL = "http://3dvision.princeton.edu/projects/2016/apc/downloads/benchmark.zip"
 #: Short descriptions of the 39 objects (``label: [description, …]``), for tuned prompts (Table II's CLIP+).
-DESCRIPTIONS_FILE = Path(__file__).with_name("apc_descriptions.yaml")
+DESCRIPTIONS_FILE = Path(__file__).parent.parent / "apc_descriptions.yaml"
 #: Bump when problem sampling changes (the same seed then gives other problems).
 PROBLEM_VERSION = 1
 _DEFAULT_PADDING = 0.1

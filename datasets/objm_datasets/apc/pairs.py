@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from objm_datasets.apc_format import ApcScene
+from objm_datasets.apc.format import ApcScene
 
 __all__ = ["Candidate", "close_view_pairs", "opposite_view_pairs", "visible_sets", "candidates",
            "valid_frame_pairs", "DIFFICULTIES"]

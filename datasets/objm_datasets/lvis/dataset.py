@@ -7,7 +7,7 @@ COCO 2017 images it points at, laid out as ``objm data fetch lvis --root DIR`` l
     DIR/train2017/000000391895.jpg     # folder and file from each image's coco_url
     DIR/val2017/...                    # (LVIS val also uses train2017 images)
 
-Rules (see :mod:`objm_datasets.lvis_index`): the configured classes only (by default the
+Rules (see :mod:`objm_datasets.lvis.index`): the configured classes only (by default the
 40 graspable ones of ``conf/dataset/lvis.yaml``), annotations of at least ``min_area``
 pixels, and per image only the first instance (lowest annotation id) of each class.
 
@@ -29,7 +29,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
@@ -38,59 +38,15 @@ from objm.errors import ConfigError, DataError
 from objm.io.images import ImageFileError, read_image
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
-from objm.io.strict_yaml import load_yaml, load_yaml_text
-from objm_datasets.lvis_index import index_paths, load_or_build_index
+from objm_datasets.lvis.classes import SPLITS, default_classes, read_class_list
+from objm_datasets.lvis.index import index_paths, load_or_build_index
 
 __all__ = ["LvisDataset", "LvisPlan", "SPLITS", "default_classes", "read_class_list"]
 
 log = logging.getLogger("objm.lvis")
 
-SPLITS = ("train", "val")
 #: Bump when problem sampling changes (the same seed then gives other problems).
 PROBLEM_VERSION = 1
-
-
-def default_classes() -> list[str]:
-    """The shipped class list (``classes`` of ``conf/dataset/lvis.yaml``: the 40 graspable classes)."""
-    from objm.paths import config_dir
-
-    return [str(c) for c in load_yaml(config_dir() / "dataset" / "lvis.yaml")["classes"]]
-
-
-def read_class_list(value: str | os.PathLike | Sequence[str] | None) -> list[str]:
-    """A class list from config: None (the default list), a list of names, or a file of names.
-
-    Args:
-        value: None; a list of exact LVIS names; or the path of a YAML list / a text file with
-            one name per line (``#`` starts a comment).
-
-    Returns:
-        The names.
-
-    Raises:
-        ConfigError: on an empty list, a non-string entry or an unreadable file.
-    """
-    if value is None:
-        return default_classes()
-    if isinstance(value, (str, os.PathLike)):
-        path = Path(value).expanduser()
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ConfigError(f"dataset.classes: cannot read class list file {path} ({exc.strerror or exc})") from None
-        if path.suffix in (".yaml", ".yml"):
-            loaded = load_yaml_text(text, str(path))  # duplicate keys are an error
-            names = loaded.get("classes") if isinstance(loaded, dict) else loaded
-        else:
-            names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
-            names = [n for n in names if n]
-        if not isinstance(names, list):
-            raise ConfigError(f"dataset.classes: {path} holds no list of class names")
-        value = names
-    names = list(value)
-    if not names or not all(isinstance(n, str) and n for n in names):
-        raise ConfigError(f"dataset.classes must be a non-empty list of LVIS category names, got {value!r}")
-    return names
 
 
 @dataclass(frozen=True)
@@ -329,7 +285,7 @@ class LvisDataset:
 
         Args:
             root: the data folder.
-            options: keyword options of :func:`objm_datasets.lvis_fetch.fetch_lvis` (``split``,
+            options: keyword options of :func:`objm_datasets.lvis.fetch.fetch_lvis` (``split``,
                 ``classes``, ``min_area``, ``annotations_url``, ``images_url``, ``workers`` …).
 
         Returns:
@@ -337,7 +293,7 @@ class LvisDataset:
         """
         import inspect
 
-        from objm_datasets.lvis_fetch import fetch_lvis
+        from objm_datasets.lvis.fetch import fetch_lvis
 
         known = [p for p in inspect.signature(fetch_lvis).parameters if p != "root"]
         unknown = sorted(set(options) - set(known))

@@ -89,8 +89,8 @@ def fetch_lvis(root: str | os.PathLike, *, split: str = "train", classes: Any = 
             (the message says how many and names the first; rerun to resume).
     """
     from objm.console import progress as make_progress
-    from objm_datasets.lvis import SPLITS, read_class_list
-    from objm_datasets.lvis_index import load_or_build_index
+    from objm_datasets.lvis.classes import SPLITS, read_class_list
+    from objm_datasets.lvis.index import load_or_build_index
 
     if split not in SPLITS:
         raise ConfigError(f"split={split!r} is not valid for dataset 'lvis'; use one of: {', '.join(SPLITS)}")

@@ -1,6 +1,6 @@
 """The LVIS prepare step: index the annotation JSON once, keep a compact ``.npz`` on disk.
 
-Building an index streams the annotation file (:mod:`objm_datasets.lvis_json`), keeping
+Building an index streams the annotation file (:mod:`objm_datasets.lvis.json`), keeping
 four numbers and a byte span per annotation; applies the protocol's rules to the selected
 classes; then re-reads only the kept annotations to turn their segmentations (polygons,
 or RLE — compressed or not) into compressed RLE with pycocotools. The result — a few MB
@@ -34,7 +34,7 @@ import numpy as np
 from objm.errors import ConfigError, DataError
 from objm.io.atomic import atomic_open
 from objm.paths import cache_dir
-from objm_datasets.lvis_json import fix_text, read_span, stream_top_level
+from objm_datasets.lvis.json import fix_text, read_span, stream_top_level
 
 __all__ = ["INDEX_VERSION", "LvisIndex", "build_index", "load_or_build_index", "index_paths", "resolve_classes"]
 

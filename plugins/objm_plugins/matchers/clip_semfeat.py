@@ -39,10 +39,11 @@ from typing import Any
 import numpy as np
 
 from objm.embedding.cache import CachedEmbedder, EmbeddingCache
+from objm.embedding.matcher import STEP_BYTES, EmbeddingMatcher, build_extractor
 from objm.errors import ConfigError, DataError
 from objm.method.similarity import l2_normalise, label_text_features, semantic_similarity
+from objm.protocols import PromptSet, SignedExtractor
 from objm.types import Crop, MatchingProblem
-from objm_plugins.matchers.visual import _STEP_BYTES, EmbeddingMatcher, build_extractor
 
 __all__ = ["ClipSemFeatMatcher", "LABEL_SETS", "PRESENT_SETS", "make_prompt_set"]
 
@@ -151,7 +152,7 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         """
         cls._check_labels(labels, present)
         self = cls.__new__(cls)
-        prompt_set = prompts if hasattr(prompts, "prompts") else make_prompt_set(prompts)
+        prompt_set = prompts if isinstance(prompts, PromptSet) else make_prompt_set(prompts)
         self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, **options)
         return self
 
@@ -163,7 +164,8 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         self.normalise_semantic = bool(normalise_semantic)
         self.prompt_set = prompt_set
         super().__init__(extractor, cache=cache)
-        signature = getattr(extractor, "signature", None) or {"extractor": type(extractor).__qualname__}
+        signature = (extractor.signature if isinstance(extractor, SignedExtractor) else None) \
+            or {"extractor": type(extractor).__qualname__}
         text_signature = {k: v for k, v in signature.items() if k != "preprocess"}
         text_signature.update(kind="label_text_features",
                               library=(signature.get("preprocess") or {}).get("open_clip"))
@@ -346,7 +348,7 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
                 # -K: the same labels for (almost) every problem: one broadcast column set per label list.
                 cols = None
             k = cols.shape[-1] if cols is not None else len(union)
-            step = max(1, _STEP_BYTES // max(1, (n_t + n_s) * k * 8))
+            step = max(1, STEP_BYTES // max(1, (n_t + n_s) * k * 8))
             for a in range(0, len(members), step):
                 if cols is None:
                     self._many_all(c_full, col, labels_of, members[a:a + step], t_idx[a:a + step],

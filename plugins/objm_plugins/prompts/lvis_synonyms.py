@@ -88,7 +88,7 @@ def _tail_categories(path: Path) -> list[Any] | None:
 
 
 def _streamed_categories(path: Path) -> list[Any]:
-    from objm_datasets.lvis_json import fix_text, stream_top_level
+    from objm_datasets.lvis.json import fix_text, stream_top_level
 
     found: list[Any] = []
 

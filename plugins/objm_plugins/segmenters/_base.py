@@ -52,12 +52,14 @@ class MaskSegmenter:
             **kwargs: segmenter-specific inputs (e.g. ``seg`` for ``sim_ground_truth``).
 
         Returns:
-            One :class:`~objm.types.Crop` per mask, keys ``<name>:<image digest>/<k>``.
+            One :class:`~objm.types.Crop` per mask, keys ``<name>:<image digest>/<k>``, each
+            with its ``box`` in ``rgb`` (so a crop's full-image mask is
+            :func:`objm.method.cropping.paste_mask`).
         """
         return self.crops(rgb, self.masks(rgb, depth, camera, **kwargs))
 
     def crops(self, rgb: np.ndarray, masks: Sequence[np.ndarray]) -> list[Crop]:
-        """Cut crops for given masks (keys from the image's content, so they are stable)."""
+        """Cut crops for given masks (keys from the image's content, so they are stable; boxes set)."""
         tag = hashlib.sha256(np.ascontiguousarray(rgb).tobytes()).hexdigest()[:16]
         return [crop_from_mask(rgb, m, key=f"{self.name}:{tag}/{k}", padding=self.padding,
                                background=self.background, min_area=1) for k, m in enumerate(masks)]

@@ -3,11 +3,95 @@
 from __future__ import annotations
 
 import sys
+from functools import lru_cache
+from importlib import metadata
+from typing import Any
 
+import click
 import typer
+from typer.core import TyperGroup
 
 from objm import __version__
-from objm.errors import ObjmError
+from objm.errors import ObjmError, PluginLoadError
+
+#: Entry-point group of command plugins: ``name = "module:register"``, where
+#: ``register(app: typer.Typer)`` adds the command ``name`` to ``app`` (e.g. ``rearrange``
+#: from ``objm_robots.cli``). Loaded only when the command is looked up.
+COMMANDS_GROUP = "objm.commands"
+
+
+def command_entry_points() -> dict[str, metadata.EntryPoint]:
+    """The installed command plugins by name (first distribution wins on a duplicate name)."""
+    found: dict[str, metadata.EntryPoint] = {}
+    for ep in metadata.entry_points(group=COMMANDS_GROUP):
+        found.setdefault(ep.name, ep)
+    return found
+
+
+def _unavailable(name: str, ep: metadata.EntryPoint, exc: BaseException) -> click.Command:
+    """A stand-in for a command plugin that fails to load: listed, and reported when run."""
+    dist = getattr(getattr(ep, "dist", None), "name", None) or "?"
+    reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+    message = f"command {name!r} ({ep.value}, from distribution {dist}) cannot be loaded: {reason}"
+
+    def run(**_: Any) -> None:
+        raise PluginLoadError(message, hint=f"reinstall {dist}, or uninstall it to drop the command")
+
+    return click.Command(name, callback=run, help=f"(unavailable) {message}", short_help="(unavailable: see --help)",
+                         context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
+                                           "help_option_names": []},
+                         params=[click.Argument(["args"], nargs=-1, type=click.UNPROCESSED)])
+
+
+@lru_cache(maxsize=None)
+def _plugin_command(name: str, value: str) -> click.Command:
+    ep = command_entry_points()[name]
+    try:
+        register = ep.load()
+        sub = typer.Typer(rich_markup_mode="rich", add_completion=False, pretty_exceptions_show_locals=False)
+        register(sub)
+        command = typer.main.get_group(sub).commands.get(name)
+        if command is None:
+            raise LookupError(f"{value} registered no command named {name!r}")
+        return command
+    except Exception as exc:  # a broken plugin must not break the CLI
+        return _unavailable(name, ep, exc)
+
+
+class _Listed(click.Command):
+    """A command plugin as ``objm --help`` lists it: from entry-point metadata, nothing imported."""
+
+
+def _listed(name: str, ep: metadata.EntryPoint) -> click.Command:
+    dist = getattr(getattr(ep, "dist", None), "name", None) or "a plugin"
+    return _Listed(name, help=f"From {dist}: see objm {name} --help.", short_help=f"From {dist}: see objm {name} --help.")
+
+
+class _Commands(TyperGroup):
+    """objm's commands: the built-in ones, then each ``objm.commands`` plugin.
+
+    A plugin is listed from its entry point alone; its module is imported only when the
+    command is resolved to run (or show its own help), and a plugin that fails to load
+    becomes a command that reports the failure (exit 2) instead of breaking the CLI.
+    """
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = super().list_commands(ctx)
+        return names + sorted(n for n in command_entry_points() if n not in names)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        command = super().get_command(ctx, cmd_name)  # a built-in command wins over a plugin
+        if command is not None:
+            return command
+        ep = command_entry_points().get(cmd_name)
+        return None if ep is None else _listed(cmd_name, ep)
+
+    def resolve_command(self, ctx: click.Context, args: list[str]) -> tuple[str | None, click.Command | None, list[str]]:
+        name, command, rest = super().resolve_command(ctx, args)
+        if isinstance(command, _Listed) and name is not None:
+            command = _plugin_command(name, command_entry_points()[name].value)
+        return name, command, rest
+
 
 app = typer.Typer(
     name="objm",
@@ -17,6 +101,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_show_locals=False,
     rich_markup_mode="rich",
+    cls=_Commands,
 )
 
 
@@ -35,12 +120,12 @@ def _root(
 
 
 def _register_commands() -> None:
-    from objm.cli import config_cmd, data_cmd, models_cmd, plugins_cmd, rearrange_cmd, report_cmd, run_cmd
+    from objm.cli import config_cmd, data_cmd, models_cmd, plugins_cmd, report_cmd, run_cmd
     from objm.cli import classify_cmd, prompts_cmd
 
     run_cmd.register(app)
     classify_cmd.register(app)
-    rearrange_cmd.register(app)
+    # `rearrange` comes from the robots package through the objm.commands entry points (_Commands).
     report_cmd.register(app)
     app.add_typer(config_cmd.app, name="config")
     app.add_typer(plugins_cmd.app, name="plugins")

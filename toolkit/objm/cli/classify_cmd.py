@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import typer
 
@@ -21,10 +21,17 @@ def register(app: typer.Typer) -> None:
         "accuracy, per class and overall, beside random guessing (the paper's Table II).\n\n"
         "Example: objm classify dataset=sim prompts=ensemble",
         overrides_help=OVERRIDES_HELP,
-        runner="objm.commands.classify:run_classify",
+        runner=_task,
         print_results=print_results,
         print_sweep_summary=print_sweep_summary,
     )
+
+
+def _task() -> Callable[..., dict[str, Any]]:
+    """The task each ``objm classify`` job runs, imported only then (start-up stays light)."""
+    from objm.commands.classify import run_classify
+
+    return run_classify
 
 
 def print_results(results: dict[str, Any]) -> None:

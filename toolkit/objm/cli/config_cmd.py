@@ -42,7 +42,7 @@ def _validate(cfg: object) -> None:
     from omegaconf.errors import OmegaConfBaseException
 
     from objm.errors import ConfigError
-    from objm.commands.benchmark import validate_knobs
+    from objm.config.knobs import validate_knobs
 
     try:
         validate_knobs(cfg)  # type: ignore[arg-type]

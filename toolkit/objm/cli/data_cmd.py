@@ -73,13 +73,14 @@ def fetch(
 
     from objm.console import out
     from objm.errors import ConfigError, DataError
+    from objm.protocols import FetchableDataset
     from objm.registry import load_plugin
 
     cls = load_plugin("dataset", name)
-    fetcher = getattr(cls, "fetch", None)
-    if not callable(fetcher):
+    if not isinstance(cls, FetchableDataset):  # checked on the class: fetch is a classmethod
         raise DataError(f"dataset {name!r} has nothing to fetch (its plugin has no fetch method)",
                         hint="put its files in place by hand, as its documentation says")
+    fetcher = cls.fetch
     from objm.io.download import validate_fetch_options
 
     params = inspect.signature(fetcher).parameters

@@ -8,19 +8,27 @@ for a sweep, a table over the jobs, exiting non-zero when a job failed.
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable, List, Optional
+from typing import Any, Callable, List, Optional, Union
 
 import typer
 
 MULTIRUN_HELP = "Sweep comma lists and range(): one job, and one directory, per combination."
 
 
-def _runner(path: str) -> Callable[..., dict[str, Any]]:
-    module, _, attr = path.partition(":")
+#: A command's task, as a zero-argument function that imports and returns the task function
+#: (``function(cfg, run_dir, overrides, choices)``), so that start-up stays light and a reader can
+#: follow the call; or, the older form, its ``"module:function"`` path.
+Runner = Union[Callable[[], Callable[..., dict[str, Any]]], str]
+
+
+def _runner(runner: Runner) -> Callable[..., dict[str, Any]]:
+    if not isinstance(runner, str):
+        return runner()
+    module, _, attr = runner.partition(":")  # the "module:function" form (objm rearrange, for now)
     return getattr(importlib.import_module(module), attr)
 
 
-def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str, runner: str,
+def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str, runner: Runner,
                   print_results: Callable[[dict[str, Any]], None],
                   print_sweep_summary: Callable[[Any], list[Any]]) -> Callable[..., None]:
     """Add a Hydra-configured command to ``app``.
@@ -30,8 +38,9 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
         name: the command's name, also its primary config (``conf/<name>.yaml``) and job name.
         help: the command's help text.
         overrides_help: help for its overrides argument (with examples).
-        runner: ``"module:function"`` run as ``function(cfg, run_dir, overrides, choices)``
-            in each job; imported only when a job runs, so start-up stays light.
+        runner: a zero-argument function that imports and returns the task function, run as
+            ``function(cfg, run_dir, overrides, choices)`` in each job; called only when a job runs,
+            so start-up stays light. A ``"module:function"`` string is accepted too.
         print_results: prints one job's results.
         print_sweep_summary: prints a table over a sweep's jobs; returns the failures.
 

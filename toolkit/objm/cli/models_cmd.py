@@ -33,8 +33,11 @@ def _shipped_config(kind: str, name: str) -> dict[str, Any]:
 
     path = config_dir() / kind / f"{name}.yaml"
     if path.is_file():
+        from objm.config.compose import option_config
+
         load_yaml(path)  # a duplicate key: one line naming file, key and lines (OmegaConf's error is a traceback)
-        data = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        # Composed, not read raw: the shared model options come through its defaults list.
+        data = OmegaConf.to_container(option_config(kind, name), resolve=False)
         assert isinstance(data, dict)
         return {str(k): v for k, v in data.items() if not str(k).startswith("_")}
     return default_registry().defaults(kind, name)
@@ -47,6 +50,7 @@ def model_plugins() -> list[tuple[str, str, str | None, str | None]]:
         Sorted rows; ``error`` says why a plugin's identity could not be worked out.
     """
     from objm.errors import ObjmError
+    from objm.protocols import ModelBackedClass
     from objm.registry import default_registry
 
     reg = default_registry()
@@ -58,11 +62,10 @@ def model_plugins() -> list[tuple[str, str, str | None, str | None]]:
             except ObjmError as exc:
                 rows.append((kind, name, None, str(exc)))
                 continue
-            hook = getattr(cls, "weights_identity_for", None)
-            if hook is None:
+            if not isinstance(cls, ModelBackedClass):
                 continue  # weight-free (colour_hist, random, …)
             try:
-                identity = hook(**_shipped_config(kind, name))
+                identity = cls.weights_identity_for(**_shipped_config(kind, name))
             except ObjmError as exc:
                 rows.append((kind, name, None, str(exc)))
                 continue

@@ -45,7 +45,7 @@ def tune(
                              "goes to <out stem>.report.json)."),
 ) -> None:
     from objm.config.compose import compose
-    from objm.prompts.tuning import run_tuning
+    from objm.commands.tune import run_tuning
 
     cfg = compose("prompts_tune", list(overrides or []))
     ask = _ask if interactive else None

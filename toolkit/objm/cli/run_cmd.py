@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import typer
 
@@ -18,10 +18,17 @@ def register(app: typer.Typer) -> None:
         help="Benchmark a matcher on a dataset and score it with the paper's accuracy.\n\n"
         "Example: objm run matcher=colour_hist dataset=sim n_way=8",
         overrides_help=OVERRIDES_HELP,
-        runner="objm.commands.benchmark:run_benchmark",
+        runner=_task,
         print_results=print_results,
         print_sweep_summary=print_sweep_summary,
     )
+
+
+def _task() -> Callable[..., dict[str, Any]]:
+    """The task each ``objm run`` job runs, imported only then (start-up stays light)."""
+    from objm.commands.benchmark import run_benchmark
+
+    return run_benchmark
 
 
 def _fmt_acc(metrics: dict[str, Any]) -> str:

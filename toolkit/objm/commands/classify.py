@@ -12,33 +12,38 @@ directory resumes: crops already in ``predictions.jsonl`` are not embedded again
 
 Crops come from the dataset's problems (unique by key, over the first ``n_problems``
 problems; a dataset with a ``labelled_crops(seed)`` method is asked for its crops directly), or
-from ``crops=DIR`` laid out as ``DIR/<label>/<name>.png`` (see :mod:`objm.commands.crops`).
+from ``crops=DIR`` laid out as ``DIR/<label>/<name>.png`` (see :mod:`objm.embedding.crops`).
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import socket
-import time
 from collections.abc import Iterable, Iterator, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from objm.commands.crops import crop_source
+from objm.embedding.crops import crop_source
+from objm.config.knobs import Knobs, validate_knobs
+from objm.config.plugins import build_plugin
 from objm.errors import ConfigError, DataError
+from objm.method.classification import TOP_K, random_guess, rank_predictions, text_features
+from objm.protocols import PromptedMatcher, ReportsStats, SemanticExtractor, SemanticMatcher
+from objm.runs.header import results_header
+from objm.runs.rundir import ProblemLog, RunDir
+from objm.runs.steps import open_run_dir, resolved_config
+from objm.runs.timer import StageTimer
 
 __all__ = ["semantic_matcher", "text_features", "rank_predictions", "summarise", "random_guess", "run_classify",
-           "verify_prediction", "PREDICTIONS", "TOP_K"]
+           "classify_knobs", "classify_crops", "write_results", "verify_prediction", "PREDICTIONS", "TOP_K"]
 
 log = logging.getLogger("objm.classify")
 
 PREDICTIONS = "predictions.jsonl"
-#: Predictions kept per crop (and the "top-5" of the metrics).
-TOP_K = 5
 
 
 def semantic_matcher(cfg: DictConfig) -> Any:
@@ -48,66 +53,13 @@ def semantic_matcher(cfg: DictConfig) -> Any:
         ConfigError: a visual-only matcher.
     """
     from objm.config.compose import plugin_name
-    from objm.commands.benchmark import build_plugin
 
     name = plugin_name(cfg.matcher, "matcher")
     matcher = build_plugin("matcher", cfg.matcher)
-    if not all(callable(getattr(matcher, a, None)) for a in ("label_features", "features")) \
-            or not callable(getattr(getattr(matcher, "extractor", None), "encode_texts", None)):
+    if not (isinstance(matcher, SemanticMatcher) and isinstance(matcher.extractor, SemanticExtractor)):
         raise ConfigError(f"matcher={name} has no text side: zero-shot classification needs a CLIP-like "
                           "semantic matcher", hint="use matcher=clip_semfeat (or clip_discrete)")
     return matcher
-
-
-def text_features(extractor: Any, prompt_set: Any, labels: Sequence[str]) -> np.ndarray:
-    """One text feature per label, exactly as the semantic matchers compute it.
-
-    All prompts are embedded in one batch; each label's feature is the normalised mean of
-    its normalised prompt embeddings (:func:`objm.method.similarity.label_text_features`).
-
-    Args:
-        extractor: an object with ``encode_texts(texts)``.
-        prompt_set: an object with ``prompts(label)``.
-        labels: the labels.
-
-    Returns:
-        ``(len(labels), d)`` float32, unit rows.
-    """
-    from objm.method.similarity import label_text_features
-
-    prompts = []
-    for label in labels:
-        texts = list(prompt_set.prompts(label))
-        if not texts:
-            raise DataError(f"the prompt set gives no prompt for label {label!r}")
-        prompts.append(texts)
-    emb = np.asarray(extractor.encode_texts([t for texts in prompts for t in texts]))
-    bounds = np.cumsum([0] + [len(p) for p in prompts])
-    return label_text_features([emb[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
-
-
-def rank_predictions(scores: np.ndarray, true_idx: Sequence[int], k: int = TOP_K) -> tuple[np.ndarray, np.ndarray]:
-    """Each crop's top-``k`` label indices and the 1-based rank of its true label.
-
-    Ties go to the lower label index (as ``argmax``), so top-1 is the argmax label.
-
-    Args:
-        scores: ``(n, K)`` crop-to-label scores ``C``.
-        true_idx: ``(n,)`` the true label's column.
-        k: predictions kept.
-
-    Returns:
-        ``(top (n, min(k, K)) int, rank (n,) int)``.
-    """
-    order = np.argsort(-np.asarray(scores, dtype=np.float64), axis=1, kind="stable")
-    truth = np.asarray(true_idx, dtype=np.int64)
-    rank = np.argmax(order == truth[:, None], axis=1) + 1
-    return order[:, :k], rank
-
-
-def random_guess(k: int) -> tuple[float, float]:
-    """Random guessing's expected top-1 and top-5 accuracy among ``k`` labels: 1/K and min(5, K)/K."""
-    return 1.0 / k, min(TOP_K, k) / k
 
 
 def summarise(records: Iterable[dict[str, Any]], classes: Sequence[str]) -> dict[str, Any]:
@@ -203,51 +155,50 @@ def run_classify(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[st
     Returns:
         The ``results.json`` content.
     """
-    from objm.runs.rundir import RunDir
-
+    timer = StageTimer()
+    knobs = classify_knobs(cfg)
     with RunDir(run_dir).lock():
-        return _classify_locked(cfg, run_dir, overrides, choices, show_progress)
+        resolved = resolved_config(cfg)
+        # Construct everything first: a bad option fails before anything is written.
+        matcher = semantic_matcher(cfg)
+        source = crop_source(cfg, knobs.seed, cfg.get("crops"))
+        # The text side first: it loads the model and reads the prompt set, so absent weights or a
+        # bad prompt file fail here, before the run directory is written.
+        label_features = matcher.label_features(source.classes)
+        rd, _ = open_run_dir(run_dir, resolved, overrides, log)
+        seal = rd.seal_for(resolved)
+        done, new = classify_crops(rd.path / PREDICTIONS, seal, matcher, source, label_features,
+                                   int(cfg.get("chunk_size", 256)), show_progress)
+        return write_results(rd, cfg, knobs, seal[0], matcher, source, done, new, choices, timer)
 
 
-def _classify_locked(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[str],
-                     choices: dict[str, str] | None, show_progress: bool) -> dict[str, Any]:
-    """:func:`run_classify`'s work, with the run directory held."""
-    from contextlib import nullcontext
-
-    from objm.console import progress
-    from objm.config.compose import plugin_name
-    from objm.commands.benchmark import validate_knobs
-    from objm.runs.provenance import provenance
-    from objm.runs.rundir import PRESENTATION_KNOBS, RESULTS_SCHEMA_VERSION, ProblemLog, RunDir
-    from objm.method.similarity import semantic_features
-
-    t_start = time.perf_counter()
+def classify_knobs(cfg: DictConfig) -> Knobs:
+    """The validated knobs (:func:`objm.config.knobs.validate_knobs`); ``shard`` must be null."""
     knobs = validate_knobs(cfg)
     if knobs.shard is not None:
         raise ConfigError("objm classify does not shard (crops repeat across problems)", hint="use shard=null")
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(resolved, dict)
-    resolved.pop("hydra", None)
-    # Construct everything first: a bad option fails before anything is written.
-    matcher = semantic_matcher(cfg)
-    source = crop_source(cfg, knobs.seed, cfg.get("crops"))
+    return knobs
+
+
+def classify_crops(path: Path, seal: tuple[str, dict[str, Any]], matcher: Any, source: Any, label_features: np.ndarray,
+                   chunk_size: int, show_progress: bool) -> tuple[dict[str, dict[str, Any]], int]:
+    """Classify the crops not yet in ``predictions.jsonl``, appending a line per crop.
+
+    Returns:
+        ``(every prediction record by crop key, earlier ones included; how many this run added)``.
+    """
+    from objm.console import progress
+    from objm.method.similarity import semantic_features
+
     classes = source.classes
-    # The text side first: it loads the model and reads the prompt set, so absent weights or a
-    # bad prompt file fail here, before the run directory is written.
-    s = matcher.label_features(classes)
-    rd = RunDir(run_dir)
-    if rd.prepare(resolved, overrides, ignore=PRESENTATION_KNOBS):
-        log.info("resuming %s", rd.path)
-    pred_path = rd.path / PREDICTIONS
-    seal = rd.seal_for(resolved)
-    done = _read_predictions(pred_path, classes, seal)
+    done = _read_predictions(path, classes, seal)
     index = {c: i for i, c in enumerate(classes)}
     new = 0
     bar = progress()
     task = bar.add_task("classifying", total=None, completed=len(done))
-    with ProblemLog(pred_path, sealed=seal) as plog, (bar if show_progress else nullcontext()):
-        for chunk in _batches(source.crops(set(done)), int(cfg.get("chunk_size", 256))):
-            scores = semantic_features(matcher.features(chunk), s)
+    with ProblemLog(path, sealed=seal) as plog, (bar if show_progress else nullcontext()):
+        for chunk in _batches(source.crops(set(done)), chunk_size):
+            scores = semantic_features(matcher.features(chunk), label_features)
             top, rank = rank_predictions(scores, [index[c.label] for c in chunk])
             for crop, row, order, r in zip(chunk, scores, top, rank):
                 record = {"key": crop.key, "label": crop.label, "rank": int(r),
@@ -259,30 +210,34 @@ def _classify_locked(cfg: DictConfig, run_dir: str | os.PathLike, overrides: lis
     if not done:
         raise DataError(f"no labelled crops in {source.name}: nothing to classify",
                         hint="check the dataset (n_problems, classes) or the crops folder")
+    return done, new
+
+
+def write_results(rd: RunDir, cfg: DictConfig, knobs: Knobs, config_hash: str, matcher: Any, source: Any,
+                  done: dict[str, dict[str, Any]], new: int, choices: dict[str, str] | None,
+                  timer: StageTimer) -> dict[str, Any]:
+    """The metrics over every prediction and the header: written to ``results.json`` (and the confusion plot)."""
+    from objm.config.compose import plugin_name
+
+    classes = source.classes
     metrics = summarise(done.values(), classes)
-    stats = matcher.stats() if callable(getattr(matcher, "stats", None)) else {}
+    stats = matcher.stats() if isinstance(matcher, ReportsStats) else {}
     prompts_node = cfg.matcher.get("prompts") if "prompts" in cfg.matcher else None
     prompts_name = (prompts_node.get("_name_") if isinstance(prompts_node, DictConfig) else prompts_node) or "template"
-    results: dict[str, Any] = {
-        "schema_version": RESULTS_SCHEMA_VERSION, "command": "classify", "status": "complete",
-        "config_hash": seal[0],
+    results = results_header("classify", seed=knobs.seed, model=matcher, choices=choices, config_hash=config_hash,
+                             run_dir=rd.path, device=knobs.device, timings={"total": round(timer.elapsed(), 4)})
+    results.update({
         "metrics": metrics,
         "confusion": metrics["confusion"],  # where `objm report` reads it
         "n_problems": source.stats.get("problems", 0), "n_crops": metrics["n_crops"], "classes": classes,
         "crops_reused": len(done) - new, "crops_classified": new, "crop_source": source.name,
         "crop_stats": dict(source.stats),
         "setting": _setting(cfg) if cfg.get("crops") in (None, "") else None, "n_way": None,
-        "seed": knobs.seed, "device": knobs.device,
         "dataset": source.name, "matcher": plugin_name(cfg.matcher, "matcher"), "prompts": str(prompts_name),
         "example_prompts": {classes[0]: list(matcher.prompt_set.prompts(classes[0]))}
-        if hasattr(matcher, "prompt_set") else None,
-        "choices": dict(choices or {}),
-        "weights": getattr(matcher, "weights_identity", None) or "none",
+        if isinstance(matcher, PromptedMatcher) else None,
         "crops_embedded": stats.get("crops_embedded"), "cache_hits": stats.get("cache_hits"),
-        "timings_s": {"total": round(time.perf_counter() - t_start, 4)},
-        "run_dir": str(rd.path.resolve()), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "provenance": {**provenance(), "pid": os.getpid(), "host": socket.gethostname()},
-    }
+    })
     if knobs.plots:
         _plot(metrics, rd.path / "plots" / "confusion.png", f"{prompts_name}: zero-shot confusion "
               f"(top-1 {100 * (metrics['top1'] or 0):.1f}%)")

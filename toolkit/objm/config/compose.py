@@ -21,6 +21,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from objm.errors import ConfigError, OutputError
 from objm.config.hydra_plugins import ENTRY_POINT_SCHEME, TOP_LEVEL_KNOBS, register_with_hydra
+from objm.config.hydra_errors import translate_hydra_error
+from objm.config.paths import check_paths, fill_in_paths
 from objm.paths import config_dir
 from objm.registry import KINDS, unknown_message
 
@@ -32,6 +34,7 @@ __all__ = [
     "compose",
     "launch",
     "group_options",
+    "option_config",
     "plugin_name",
     "plugin_config",
     "translate_hydra_error",
@@ -107,6 +110,29 @@ def group_options(group: str) -> list[str]:
         return sorted(set(hydra.config_loader.get_group_options(group, results_filter=ObjectType.CONFIG)))
 
 
+def option_config(group: str, option: str) -> DictConfig:
+    """One option of a group composed alone, its defaults list applied (unresolved).
+
+    The shipped YAML of a model-backed plugin holds only its own keys; the shared ones
+    come from ``conf/_model_options/`` through its defaults list, so read an option this
+    way, never as a raw file.
+
+    Raises:
+        ConfigError: no such option (one line, the closest ones named).
+    """
+    from hydra.types import RunMode
+
+    with hydra_context() as hydra:
+        try:
+            cfg = hydra.compose_config(None, [f"+{group}={option}"], run_mode=RunMode.RUN,
+                                       with_log_configuration=False)
+        except Exception as exc:
+            raise translate_hydra_error(exc) from exc
+    node = OmegaConf.select(cfg, group.replace("/", "."))
+    assert isinstance(node, DictConfig)
+    return node
+
+
 def list_groups() -> dict[str, list[str]]:
     """Every config group (nested ones as ``a/b``) and its options, excluding Hydra's own."""
     from hydra.core.object_type import ObjectType
@@ -122,6 +148,8 @@ def list_groups() -> dict[str, list[str]]:
                     walk(group)
                     continue
                 if group.startswith("hydra/") and not group.startswith("hydra/launcher"):
+                    continue
+                if name.startswith("_"):  # shared pieces of options (conf/_model_options/), not choices
                     continue
                 opts = loader.get_group_options(group, results_filter=ObjectType.CONFIG)
                 if opts:
@@ -174,33 +202,6 @@ def validate_group_choices(hydra: Any, config_name: str, overrides: list[str]) -
             if value not in options:
                 kind = group if group in KINDS else f"{group} option"
                 raise ConfigError(unknown_message(kind, value, options))
-
-
-def translate_hydra_error(exc: BaseException) -> ConfigError:
-    """Hydra's / OmegaConf's multi-line error as one ConfigError line."""
-    from hydra.errors import MissingConfigException, OverrideParseException
-
-    if isinstance(exc, MissingConfigException) and exc.missing_cfg_file:
-        group, _, name = str(exc.missing_cfg_file).rpartition("/")
-        if group and exc.options is not None:
-            return ConfigError(unknown_message(group, name, sorted(exc.options)))
-    if isinstance(exc, OverrideParseException):
-        # Hydra's parser message often omits the override itself ("no viable alternative
-        # at input '['"): name it, and keep the grammar link as the hint.
-        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-        link = [line for line in lines if line.startswith("See https://")]
-        detail = " ".join(line for line in lines if line not in link and line != "^")
-        detail = detail.replace(f"Error parsing override '{exc.override}' ", "")
-        return ConfigError(f"invalid override {exc.override!r}: {detail}",
-                           hint=link[0][0].lower() + link[0][1:] if link else None)
-    parts = [str(exc)]
-    cause = exc.__cause__
-    if cause is not None and str(cause) and str(cause) not in parts[0]:
-        parts.append(str(cause))
-    text = " ".join(" ".join(p.split()) for p in parts)
-    # OmegaConf appends "full_key: ... object_type=..." context: keep the first sentence block.
-    text = text.split("    full_key:")[0].split(" full_key:")[0].strip()
-    return ConfigError(text)
 
 
 def plugin_name(node: DictConfig | dict, kind: str) -> str:
@@ -290,7 +291,7 @@ def guarded(task: Callable[[DictConfig], Any]) -> Callable[[DictConfig], Any]:
         register_with_hydra()
         try:
             try:
-                return task(cfg)
+                return task(fill_in_paths(cfg))
             except OmegaConfBaseException as exc:
                 # A task reading a key the config lacks (e.g. after `~matcher`) is a config
                 # error: one line, and no "Error executing job" report from Hydra.
@@ -337,6 +338,7 @@ def launch(config_name: str, task: Callable[[DictConfig], Any], overrides: list[
             out_dir = cfg.hydra.sweep.dir if multirun else cfg.hydra.run.dir
         except Exception as exc:
             raise translate_hydra_error(exc) from exc
+        check_paths(cfg)
         if not multirun:  # a user's own folder is refused before Hydra writes .hydra/ into it
             from objm.runs.rundir import refuse_foreign_dir
 

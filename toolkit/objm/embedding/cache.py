@@ -27,6 +27,10 @@ hash of the crop's image and mask)``, so a crop whose pixels changed under the s
 embedded again rather than served stale. Vectors are read back by memory-mapping the
 segments, and an in-memory LRU (bounded in bytes) sits in front, so 100k entries cost one
 index read (a few MB of keys) and no per-entry file.
+
+:class:`~objm.embedding.embedder.CachedEmbedder` (the model in front of this cache),
+:func:`~objm.embedding.embedder.crop_digest` and :func:`~objm.embedding.embedder.entry_key`
+live in :mod:`objm.embedding.embedder` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -39,16 +43,16 @@ import os
 import time
 import uuid
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from objm.io.checksums import SEGMENT_MAGIC, DamagedSegment, file_digest, parse_segment_header, valid_rows
+from objm.embedding.embedder import CachedEmbedder, crop_digest, entry_key  # re-exported (public names)
 from objm.io.atomic import atomic_open, atomic_write_json, atomic_write_text
+from objm.io.checksums import SEGMENT_MAGIC, DamagedSegment, file_digest, parse_segment_header, valid_rows
 from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
-from objm.types import Crop
 
 __all__ = ["namespace_of", "crop_digest", "entry_key", "EmbeddingCache", "CachedEmbedder"]
 
@@ -56,6 +60,7 @@ log = logging.getLogger("objm.cache")
 
 #: Segments beyond this many in a namespace are merged into one when the cache opens.
 COMPACT_AFTER = 256
+
 
 def namespace_of(signature: dict[str, Any]) -> str:
     """The namespace of a model: sha256 of its signature as canonical JSON.
@@ -69,28 +74,6 @@ def namespace_of(signature: dict[str, Any]) -> str:
     """
     text = json.dumps(signature, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-def crop_digest(crop: Crop) -> str:
-    """A content hash of a crop's pixels and mask (shape included).
-
-    Args:
-        crop: the crop.
-
-    Returns:
-        32 hex digits (blake2b-128: fast, and collisions are out of reach).
-    """
-    h = hashlib.blake2b(digest_size=16)
-    image = np.ascontiguousarray(crop.image)
-    h.update(f"{image.shape}|{image.dtype}|".encode())
-    h.update(memoryview(image).cast("B"))
-    h.update(np.packbits(np.ascontiguousarray(crop.mask, dtype=bool)).tobytes())
-    return h.hexdigest()
-
-
-def entry_key(key: str, digest: str) -> str:
-    """The cache key of one item: its stable key plus its content hash."""
-    return hashlib.sha256(f"{key}\0{digest}".encode("utf-8")).hexdigest()
 
 
 class EmbeddingCache:
@@ -374,76 +357,3 @@ class EmbeddingCache:
         for seg in old:  # after the merged segment is committed: never a moment without the entries
             for suffix in (".keys", ".npy"):
                 (self.path / f"{seg}{suffix}").unlink(missing_ok=True)
-
-
-class CachedEmbedder:
-    """Embeds items through an :class:`EmbeddingCache`: only the misses reach the model.
-
-    Args:
-        encode: function from a list of items to an ``(n, d)`` array (e.g. an extractor's
-            ``encode_images``).
-        cache: the cache, or None to embed everything (``cache=false``).
-        key: item → stable key (default ``crop.key``).
-        digest: item → content hash (default :func:`crop_digest`).
-    """
-
-    def __init__(self, encode: Callable[[list[Any]], np.ndarray], cache: EmbeddingCache | None,
-                 key: Callable[[Any], str] = lambda c: c.key, digest: Callable[[Any], str] = crop_digest) -> None:
-        self.encode = encode
-        self.cache = cache
-        self.key = key
-        self.digest = digest
-        self.embedded = 0
-        self.hits = 0
-        self.seconds = {"hash": 0.0, "cache_read": 0.0, "embed": 0.0, "cache_write": 0.0}
-
-    def __call__(self, items: Sequence[Any]) -> np.ndarray:
-        """Embeddings of ``items``, in order: cached ones read, the rest computed and stored.
-
-        Args:
-            items: crops (or other items the ``key``/``digest`` functions accept).
-
-        Returns:
-            ``(len(items), d)`` float32.
-        """
-        items = list(items)
-        if not items:
-            return np.zeros((0, 0), dtype=np.float32)
-        t = time.perf_counter()
-        if self.cache is None:
-            out = np.asarray(self.encode(items), dtype=np.float32)
-            self.embedded += len(items)
-            self.seconds["embed"] += time.perf_counter() - t
-            return out
-        keys = [entry_key(self.key(it), self.digest(it)) for it in items]
-        t = self._tick("hash", t)
-        found, missing = self.cache.get_many(keys)
-        t = self._tick("cache_read", t)
-        fresh = None
-        if missing:
-            # Duplicates within one call are embedded once.
-            first: dict[str, int] = {}
-            for i in missing:
-                first.setdefault(keys[i], i)
-            todo = list(first.values())
-            fresh = np.asarray(self.encode([items[i] for i in todo]), dtype=np.float32)
-            t = self._tick("embed", t)
-            self.cache.put_many([keys[i] for i in todo], fresh)
-            t = self._tick("cache_write", t)
-            self.embedded += len(todo)
-            row_of = {keys[i]: r for r, i in enumerate(todo)}
-        dim = fresh.shape[1] if fresh is not None else next(iter(found.values())).shape[0]
-        out = np.empty((len(items), dim), dtype=np.float32)
-        for i, vec in found.items():
-            out[i] = vec
-        if fresh is not None:
-            for i in missing:
-                out[i] = fresh[row_of[keys[i]]]
-        # Every item is either embedded now or a hit (the cache, or a duplicate in this call).
-        self.hits += len(items) - (len(row_of) if fresh is not None else 0)
-        return out
-
-    def _tick(self, stage: str, since: float) -> float:
-        now = time.perf_counter()
-        self.seconds[stage] += now - since
-        return now

@@ -24,6 +24,7 @@ from omegaconf import DictConfig
 from objm.errors import DataError
 from objm.io.images import read_image
 from objm.method.similarity import l2_normalise
+from objm.protocols import Dataset, LabelledCropsDataset
 from objm.types import Crop, ProblemFailure
 
 __all__ = ["CropSource", "Embedded", "folder_crops", "dataset_crops", "crop_source", "embed_crops"]
@@ -138,16 +139,15 @@ def dataset_crops(dataset: Any, seed: int, name: str = "dataset") -> CropSource:
         The :class:`CropSource`; its ``stats`` count ``problems``, ``failures``, ``unlabelled`` and
         ``unknown_label`` (crops whose label is not one of the dataset's classes, left out).
     """
-    classes = list(dict.fromkeys(getattr(dataset, "classes", None) or []))
+    classes = list(dict.fromkeys((dataset.classes if isinstance(dataset, Dataset) else None) or []))
     if not classes:
         raise DataError(f"dataset {name!r} lists no classes: zero-shot classification needs its K labels")
     known = set(classes)
     stats = {"problems": 0, "failures": 0, "unlabelled": 0, "unknown_label": 0}
 
     def items() -> Iterator[Crop | ProblemFailure]:
-        own = getattr(dataset, "labelled_crops", None)
-        if callable(own):  # a dataset that can list its crops saves building problems
-            yield from own(seed)
+        if isinstance(dataset, LabelledCropsDataset):  # a dataset that can list its crops saves building problems
+            yield from dataset.labelled_crops(seed)
             return
         for problem in dataset.problems(seed):
             if isinstance(problem, ProblemFailure):
@@ -187,7 +187,7 @@ def crop_source(cfg: DictConfig, seed: int, crops_dir: str | None = None) -> Cro
     if crops_dir not in (None, ""):
         return folder_crops(str(crops_dir))
     from objm.config.compose import plugin_name
-    from objm.commands.benchmark import build_plugin
+    from objm.config.plugins import build_plugin
 
     return dataset_crops(build_plugin("dataset", cfg.dataset), seed, plugin_name(cfg.dataset, "dataset"))
 

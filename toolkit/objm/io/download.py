@@ -286,8 +286,12 @@ def _fetch_into(url: str, part: Path, dest: Path, *, timeout: float, resume: boo
         offset = 0
     if expected_size is not None and offset == expected_size and offset > 0:
         return offset  # complete already (e.g. killed between the last byte and the rename)
-    from objm import __version__
+    from importlib import metadata  # not `from objm import __version__`: io sits below the package root
 
+    try:
+        __version__ = metadata.version("objm")
+    except metadata.PackageNotFoundError:  # a source tree that is not installed (as objm.__version__)
+        __version__ = "0.0.0+unknown"
     headers = {"User-Agent": f"objm/{__version__}", "Accept-Encoding": "identity"}
     if offset:
         headers["Range"] = f"bytes={offset}-"

@@ -17,8 +17,8 @@ similar target, so one target may be matched to many sources (the paper's Fig. 5
 result is ``(n_source,)``; :func:`targets_from_sources` projects it onto the targets for
 callers that need the ``(n_target,)`` shape.
 
-Two optional capabilities refine this, each a :class:`typing.Protocol` checked with
-``isinstance`` (never by probing attributes):
+Two optional capabilities refine this, each a :class:`typing.Protocol` of :mod:`objm.protocols`
+(re-exported here) checked with ``isinstance`` (never by probing attributes):
 
 - :class:`SelfAssigningMatcher`: a matcher whose rule is itself an assignment (CLIP-Discrete's
   "same label = match") returns it from ``matcher_assignment(S)``; the assigner is then not asked.
@@ -33,12 +33,13 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from objm.errors import ConfigError, DataError
+from objm.protocols import SelfAssigningMatcher, SourceAssigner
 
 __all__ = ["argmax_assignment", "argmax_by_source", "targets_from_sources", "hungarian_assignment",
            "check_similarity", "check_threshold", "SelfAssigningMatcher", "SourceAssigner", "assign_problem",
@@ -47,36 +48,6 @@ __all__ = ["argmax_assignment", "argmax_by_source", "targets_from_sources", "hun
 #: Directions an argmax reads ``S`` in: ``target`` (per row: each target takes a source) or
 #: ``source`` (per column: each source takes a target; the paper's Fig. 5).
 DIRECTIONS = ("target", "source")
-
-
-@runtime_checkable
-class SelfAssigningMatcher(Protocol):
-    """Optional matcher capability: the matcher's rule decides the assignment itself.
-
-    ``matcher_assignment(similarity)`` gets the matrix the matcher returned for a problem
-    and returns the ``(n_target,)`` int assignment (-1 = unmatched), or None to leave it to
-    the configured assigner (e.g. an option that selects assigner-based behaviour).
-    """
-
-    def matcher_assignment(self, similarity: np.ndarray) -> np.ndarray | None:
-        """The matcher's own assignment from its ``S``, or None (the assigner decides)."""
-        ...
-
-
-@runtime_checkable
-class SourceAssigner(Protocol):
-    """Optional assigner capability: reading ``S`` per source column.
-
-    ``direction`` is ``"target"`` or ``"source"``; with ``"source"``, ``assign_sources(S)``
-    returns ``(n_source,)`` int: the target each source takes (-1 = none), and ``assign(S)``
-    still returns the ``(n_target,)`` projection (:func:`targets_from_sources`).
-    """
-
-    direction: str
-
-    def assign_sources(self, similarity: np.ndarray) -> np.ndarray:
-        """Per source, its target index or -1."""
-        ...
 
 
 def assign_problem(matcher: Any, assigner: Any, similarity: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:

@@ -17,7 +17,7 @@ import numpy as np
 from objm.errors import DataError
 from objm.types import Crop
 
-__all__ = ["crop_from_mask", "mask_bbox", "check_crop_options", "square_window"]
+__all__ = ["crop_from_mask", "mask_bbox", "check_crop_options", "square_window", "paste_mask"]
 
 #: Fill of square-padding pixels beyond the image when ``background`` is ``"keep"``.
 OUTSIDE_FILL = (0, 0, 0)
@@ -144,7 +144,9 @@ def crop_from_mask(
             the whole object.
 
     Returns:
-        The :class:`~objm.types.Crop`.
+        The :class:`~objm.types.Crop`, its ``box`` the window cut from ``image``:
+        ``(x0, y0, x1, y1)``, after padding, ends exclusive (a square window may reach past
+        the image; see above). The box is not part of ``key``.
 
     Raises:
         DataError: on an empty or too-small mask, or mismatched shapes.
@@ -176,10 +178,12 @@ def crop_from_mask(
         sy0, sy1, sx0, sx1 = max(0, wy0), min(h, wy1), max(0, wx0), min(w, wx1)
         crop_img[sy0 - wy0:sy1 - wy0, sx0 - wx0:sx1 - wx0] = image[sy0:sy1, sx0:sx1]
         crop_mask[sy0 - wy0:sy1 - wy0, sx0 - wx0:sx1 - wx0] = mask[sy0:sy1, sx0:sx1]
+        box = (wx0, wy0, wx1, wy1)
     else:
         y0, x0, y1, x1 = max(0, y0 - pad), max(0, x0 - pad), min(h, y1 + pad), min(w, x1 + pad)
         crop_img = np.ascontiguousarray(image[y0:y1, x0:x1], dtype=np.uint8).copy()
         crop_mask = np.ascontiguousarray(mask[y0:y1, x0:x1]).copy()
+        box = (x0, y0, x1, y1)
     if not (isinstance(background, str) and background == "keep"):
         if isinstance(background, str):
             raise DataError(f"crop {key!r}: background must be 'keep' or an RGB triple, got {background!r}")
@@ -187,4 +191,29 @@ def crop_from_mask(
         if fill.shape != (3,) or (fill < 0).any() or (fill > 255).any():
             raise DataError(f"crop {key!r}: background fill must be three values in 0..255, got {background!r}")
         crop_img[~crop_mask] = fill.astype(np.uint8)
-    return Crop(image=crop_img, mask=crop_mask, label=label, instance=instance, key=key)
+    return Crop(image=crop_img, mask=crop_mask, label=label, instance=instance, key=key, box=box)
+
+
+def paste_mask(crop: Crop, shape: tuple[int, ...]) -> np.ndarray:
+    """The full-image mask of a crop: its ``mask`` put back at its ``box``.
+
+    Args:
+        crop: a crop whose ``box`` is set (:func:`crop_from_mask` sets it).
+        shape: the source image's shape (H, W, ...).
+
+    Returns:
+        H×W bool; the part of a square window beyond the image is left out.
+
+    Raises:
+        DataError: when the crop has no box, or its box lies wholly outside the image.
+    """
+    if crop.box is None:
+        raise DataError(f"crop {crop.key!r} has no box: where it was cut from its image is unknown")
+    h, w = int(shape[0]), int(shape[1])
+    x0, y0, x1, y1 = crop.box
+    sx0, sy0, sx1, sy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+    if sx0 >= sx1 or sy0 >= sy1:
+        raise DataError(f"crop {crop.key!r}: box {crop.box} lies outside the {w}×{h} image")
+    out = np.zeros((h, w), dtype=bool)
+    out[sy0:sy1, sx0:sx1] = crop.mask[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0]
+    return out

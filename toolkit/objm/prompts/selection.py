@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from objm.commands.classify import TOP_K
+from objm.method.classification import TOP_K
 from objm.errors import ConfigError
 from objm.method.similarity import l2_normalise
 
@@ -54,7 +54,7 @@ def split_per_class(keys: Sequence[str], labels: Sequence[str], shots: int, seed
 
 
 def _ranks(scores: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """1-based rank of the true label per row, ties to the lower index (as :func:`objm.commands.classify.rank_predictions`)."""
+    """1-based rank of the true label per row, ties to the lower index (as :func:`objm.method.classification.rank_predictions`)."""
     true = scores[np.arange(len(truth)), truth][:, None]
     cols = np.arange(scores.shape[1])[None, :]
     return 1 + (scores > true).sum(1) + ((scores == true) & (cols < truth[:, None])).sum(1)

@@ -1,5 +1,7 @@
 """Prompt tuning (``objm prompts tune``): choose each class's descriptions from a few reference crops.
 
+The command around it (options, candidates, embedding, files) is :mod:`objm.commands.tune`.
+
 The paper tuned short descriptions of the APC objects by hand, looking at CLIP's scores
 (Table II: "CLIP+", 30.7% → 38.0% top-1). This makes the procedure repeatable:
 
@@ -35,15 +37,15 @@ from typing import Any
 
 import numpy as np
 
-from objm.commands.classify import TOP_K, rank_predictions, text_features
-from objm.commands.crops import Embedded, embed_crops
+from objm.method.classification import TOP_K, rank_predictions, text_features
+from objm.embedding.crops import Embedded, embed_crops
 from objm.errors import ConfigError, DataError
 from objm.prompts.selection import objective, select_by_accuracy, select_by_cosine, split_per_class
 from objm.method.similarity import l2_normalise
 
 __all__ = ["Candidate", "Embedded", "TuningResult", "current_candidates", "file_candidates", "typed_candidates",
            "merge_candidates", "split_per_class", "embed_crops", "select_by_cosine", "select_by_accuracy",
-           "tune_prompts", "run_tuning", "SELECTIONS"]
+           "tune_prompts", "SELECTIONS"]
 
 SELECTIONS = ("auto", "cosine", "accuracy")
 
@@ -64,7 +66,7 @@ class Candidate:
 
     @property
     def prompts(self) -> list[str]:
-        from objm_plugins.prompts.file import fill_templates
+        from objm.prompts.templates import fill_templates
 
         return fill_templates([self.description], self.templates)
 
@@ -73,7 +75,7 @@ class Candidate:
 class TuningResult:
     """What :func:`tune_prompts` returns: the prompt file to write and the report."""
 
-    prompt_file: Any  # objm_plugins.prompts.file.PromptFile
+    prompt_file: Any  # objm.prompts.file_format.PromptFile
     report: dict[str, Any]
 
 
@@ -92,12 +94,13 @@ def current_candidates(prompt_set: Any, label: str, source: str = "current") -> 
     Returns:
         The candidates, in the prompt set's order.
     """
-    from objm_plugins.prompts.template import TemplatePrompts, clean_label
+    from objm.prompts.templates import TemplatedPromptSet, clean_label
+    from objm.protocols import DescribedPromptSet
 
-    if callable(getattr(prompt_set, "descriptions", None)) and callable(getattr(prompt_set, "templates_for", None)):
+    if isinstance(prompt_set, DescribedPromptSet):
         templates = tuple(prompt_set.templates_for(label))
         return [Candidate(d, templates, source) for d in prompt_set.descriptions(label)]
-    if isinstance(prompt_set, TemplatePrompts):
+    if isinstance(prompt_set, TemplatedPromptSet):
         text = clean_label(label) if prompt_set.clean_labels else str(label)
         return [Candidate(text, (prompt_set.template,), source)]
     return [Candidate(p, ("{}",), source) for p in prompt_set.prompts(label)]
@@ -113,15 +116,15 @@ def file_candidates(path: str, classes: Sequence[str]) -> tuple[dict[str, list[C
     Returns:
         ``(label → candidates, the file's top-level templates or None)``.
     """
-    from objm_plugins.prompts.file import FilePrompts
+    from objm.prompts.file_format import read_prompt_file, resolve_path
 
-    prompts = FilePrompts(path, missing="label")
-    name = f"file:{prompts.path.name}" if prompts.path else "file"
+    file, prompts = resolve_path(path), read_prompt_file(path)
+    name = f"file:{file.name}"
     out = {c: current_candidates(prompts, c, name) for c in classes if prompts.covers(c)}
     if not out:
-        raise DataError(f"candidate file {prompts.path} has no entry for any of the {len(classes)} classes "
+        raise DataError(f"candidate file {file} has no entry for any of the {len(classes)} classes "
                         f"({', '.join(list(classes)[:5])}{', …' if len(classes) > 5 else ''})")
-    return out, prompts.file.templates if prompts.file else None
+    return out, prompts.templates
 
 
 def typed_candidates(text: str, templates: Sequence[str], source: str = "typed") -> list[Candidate]:
@@ -172,7 +175,7 @@ def _metrics(scores: np.ndarray, truth: np.ndarray, k: int) -> dict[str, Any]:
 
 def _entry(cands: Sequence[Candidate], templates: tuple[str, ...]) -> Any:
     """A prompt-file entry for kept candidates: shared templates where they share them."""
-    from objm_plugins.prompts.file import LabelEntry
+    from objm.prompts.file_format import LabelEntry
 
     kinds = {c.templates for c in cands}
     if len(kinds) == 1:
@@ -203,7 +206,7 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
     Returns:
         The :class:`TuningResult` (prompt file and report).
     """
-    from objm_plugins.prompts.file import FilePrompts, PromptFile
+    from objm.prompts.file_format import PromptFile
 
     if selection not in SELECTIONS:
         raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
@@ -251,7 +254,7 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
     prompt_file = PromptFile(labels=entries, templates=templates, meta={
         **(meta or {}), "shots": shots, "keep": keep, "seed": seed, "selection": selection,
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-    after = text_features(extractor, FilePrompts.from_prompt_file(prompt_file), classes)
+    after = text_features(extractor, prompt_file, classes)  # the file is a prompt set of its own
     held_f, held_t = feats_all[held_idx], truth_all[held_idx]
     m_before = _metrics(held_f @ before.T, held_t, len(classes))
     m_after = _metrics(held_f @ after.T, held_t, len(classes))
@@ -293,98 +296,3 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
                    "right, so the prompts cannot be tuned or measured; use a dataset with two or more classes")
         report["warnings"] = [warning]  # printed by ``objm prompts tune`` (objm.cli.prompts_cmd.print_tuning)
     return TuningResult(prompt_file=prompt_file, report=report)
-
-
-def run_tuning(cfg: Any, *, shots: int = 3, keep: int = 2, candidate_files: Sequence[str] = (),
-               use_current: bool = True, use_lvis: bool | None = None, ask: Any = None, crops_dir: Any = None,
-               templates: Sequence[str] | None = None, selection: str = "auto",
-               out: Any = "prompts_tuned.yaml", show_progress: bool = True) -> tuple[TuningResult, dict[str, Any]]:
-    """``objm prompts tune`` end to end: gather candidates, embed crops, tune, write the files.
-
-    Args:
-        cfg: the composed ``prompts_tune`` config (``dataset``, ``matcher`` with ``prompts``, knobs).
-        shots: tuning crops per class.
-        keep: the most descriptions kept per class.
-        candidate_files: prompt files of candidate descriptions.
-        use_current: the current prompt set's descriptions are candidates.
-        use_lvis: LVIS synonyms as candidates; None = when the dataset is ``lvis``.
-        ask: ``ask(label, current descriptions) -> str`` for typed candidates (``;``-separated), or None.
-        crops_dir: a folder of crops per class instead of the dataset.
-        templates: templates of typed/LVIS candidates and the file's top-level ones; None = the first
-            candidate file's, else "A picture of a {}".
-        selection: ``auto``, ``cosine`` or ``accuracy``.
-        out: the prompt file; the report goes to ``<out stem>.report.json``.
-        show_progress: draw a progress bar while embedding.
-
-    Returns:
-        ``(result, {"prompts": path, "report": path})``.
-    """
-    from pathlib import Path
-
-    from objm import __version__
-    from objm.commands.classify import semantic_matcher
-    from objm.commands.crops import crop_source
-    from objm.io.atomic import atomic_write_json
-    from objm.commands.benchmark import validate_knobs
-    from objm_plugins.prompts.file import DEFAULT_TEMPLATES, check_templates, write_prompt_file
-
-    if selection not in SELECTIONS:
-        raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
-    split_per_class([], [], shots, 0)  # validates --shots before any work
-    knobs = validate_knobs(cfg)
-    out = Path(out).expanduser()
-    if out.is_dir():
-        raise ConfigError(f"--out {out} is a directory; give the prompt file's path, e.g. {out / 'tuned.yaml'}")
-    matcher = semantic_matcher(cfg)
-    current = getattr(matcher, "prompt_set", None)
-    if current is None:
-        raise ConfigError(f"matcher {type(matcher).__name__} has no prompt set to start from",
-                          hint="use matcher=clip_semfeat")
-    source = crop_source(cfg, knobs.seed, None if crops_dir is None else str(crops_dir))
-    classes = source.classes
-    for c in classes:  # a bad prompt set (prompts=file without a path…) fails before any embedding
-        current.prompts(c)
-    sources: list[dict[str, list[Candidate]]] = []
-    from_files = []
-    for path in candidate_files:
-        found, file_templates = file_candidates(path, classes)
-        from_files.append(found)
-        if templates is None and file_templates is not None:
-            templates = list(file_templates)
-    templates = check_templates(list(templates), "--template") if templates else DEFAULT_TEMPLATES
-    if use_current:
-        sources.append({c: current_candidates(current, c) for c in classes})
-    sources.extend(from_files)
-    dataset_name = source.name if crops_dir is None else None
-    if use_lvis or (use_lvis is None and dataset_name == "lvis"):
-        if dataset_name != "lvis":
-            raise ConfigError("--lvis-synonyms needs dataset=lvis (the synonyms come from its annotation file)")
-        from objm_plugins.prompts.lvis_synonyms import LvisSynonymPrompts
-
-        syn = LvisSynonymPrompts(annotations=str(cfg.dataset.get("annotations") or "") or None,
-                                 root=cfg.dataset.get("root"), split=cfg.dataset.get("split", "train"),
-                                 templates=templates)
-        sources.append({c: current_candidates(syn, c, "lvis") for c in classes})
-    if ask is not None:
-        so_far = merge_candidates(classes, *sources)
-        sources.append({c: typed_candidates(ask(c, [x.description for x in so_far.get(c, [])]), templates)
-                        for c in classes})
-    pool = merge_candidates(classes, *sources)
-    if not any(len(v) > 1 for v in pool.values()):
-        import logging
-
-        logging.getLogger("objm.tune").warning(
-            "no class has more than one candidate description: nothing to choose; "
-            "add --candidates FILE, --interactive, or a prompt set with several descriptions")
-    embedded = embed_crops(matcher, source, int(cfg.get("chunk_size", 256)), show_progress)
-    extractor = matcher.extractor
-    meta = {"model": getattr(extractor, "model_id", None) or type(extractor).__name__,
-            "weights": getattr(matcher, "weights_identity", None) or "none",
-            "crops": source.name, "objm": __version__,
-            "candidates": sorted({c.source for cands in pool.values() for c in cands})}
-    result = tune_prompts(extractor, embedded, classes, pool, current, shots=shots, keep=keep, seed=knobs.seed,
-                          selection=selection, templates=templates, meta=meta)
-    paths = {"prompts": write_prompt_file(out, result.prompt_file), "report": out.with_suffix(".report.json")}
-    result.report["prompt_file"] = str(paths["prompts"])
-    atomic_write_json(paths["report"], result.report)
-    return result, paths

@@ -15,11 +15,11 @@ merges them (:mod:`objm.reports.collect`).
 
 from __future__ import annotations
 
-import inspect
 import re
 from typing import Any, Iterator
 
 from objm.errors import ConfigError, DataError
+from objm.protocols import IndexedDataset, accepts_keyword
 
 __all__ = ["parse_shard", "numbered_ids", "shard_problems"]
 
@@ -50,11 +50,11 @@ def numbered_ids(dataset: Any) -> list[str] | None:
         ``[problem_id(0), …, problem_id(n_problems - 1)]``, or None when the dataset has no
         ``problem_id`` or no integer ``n_problems``.
     """
-    problem_id, count = getattr(dataset, "problem_id", None), getattr(dataset, "n_problems", None)
-    if not callable(problem_id) or isinstance(count, bool) or not isinstance(count, int):
+    if not isinstance(dataset, IndexedDataset) or isinstance(dataset.n_problems, bool) \
+            or not isinstance(dataset.n_problems, int):
         return None
     try:
-        return [str(problem_id(k)) for k in range(count)]
+        return [str(dataset.problem_id(k)) for k in range(dataset.n_problems)]
     except Exception:  # an id that needs more than the index: fall back to positions
         return None
 
@@ -82,7 +82,7 @@ def shard_problems(dataset: Any, seed: int, done: set[str], shard: tuple[int, in
         ``(problems, count)``: an iterator of problems (and :class:`ProblemFailure` s) and the
         shard's problem count, or None when the dataset does not number its problems.
     """
-    can_skip = "skip" in inspect.signature(dataset.problems).parameters
+    can_skip = accepts_keyword(dataset.problems, "skip")
     if shard is None:
         # The dataset can avoid building finished problems at all.
         return (dataset.problems(seed, skip=set(done)) if can_skip else dataset.problems(seed)), None

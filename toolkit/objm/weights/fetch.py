@@ -1,8 +1,8 @@
 """Fetching weights files: Hugging Face downloads, URL downloads, ``objm models pull``.
 
-Every download is checked before it is used (see :func:`objm.weights.resolve.check_integrity`);
+Every download is checked before it is used (see :func:`objm.weights.store.check_integrity`);
 errors a user can fix (no network, offline, a 404) become one-line
-:class:`~objm.weights.resolve.WeightsMissingError` s.
+:class:`~objm.weights.store.WeightsMissingError` s.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import os
 from pathlib import Path
 
 from objm.errors import DataError
-from objm.weights.resolve import (MIRROR_ENV, ResolvedWeights, WeightsFile, WeightsMissingError, WeightsSpec,
-                          check_integrity, fingerprint_cached, is_offline, locate_file, weights_dir)
+from objm.weights.store import (MIRROR_ENV, ResolvedWeights, WeightsFile, WeightsMissingError, WeightsSpec,
+                                check_integrity, fingerprint_cached, is_offline, locate_file, weights_dir)
 
 __all__ = ["download", "pull"]
 

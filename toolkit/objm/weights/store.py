@@ -1,4 +1,7 @@
-"""Pretrained weights, as a user expects them: never silently random.
+"""Weights specs and objm's weights store: what a model's files are, where cached ones lie.
+
+The spec/store half of :mod:`objm.weights.resolve` (which adds the local-path and
+download steps through :mod:`objm.weights.fetch`); both modules export these names.
 
 One *identity* string names any model's weights (the string ``results.json`` records,
 ``objm models list`` shows and ``objm models pull`` takes):
@@ -28,9 +31,8 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
-from objm.errors import DataError, ObjmError
+from objm.errors import ObjmError
 from objm.paths import cache_dir
 
 __all__ = [
@@ -43,8 +45,6 @@ __all__ = [
     "is_offline",
     "weights_dir",
     "locate",
-    "resolve",
-    "pull",
     "check_integrity",
     "file_fingerprint",
     "fingerprint_cached",
@@ -323,101 +323,3 @@ def fingerprint_cached(spec: WeightsSpec, paths: dict[str, Path]) -> str:
 
 
 # --- explicit local paths ----------------------------------------------------------------------
-
-
-def _checkpoints_in(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix in CHECKPOINT_SUFFIXES)
-
-
-def _resolve_local(spec: WeightsSpec, local: Path, option: str) -> ResolvedWeights:
-    local = Path(local).expanduser()
-    if not local.exists():
-        raise WeightsMissingError(spec.identity, f"{option}={local} does not exist", option=option)
-    paths: dict[str, Path] = {}
-    if local.is_file():
-        if local.suffix not in CHECKPOINT_SUFFIXES:
-            raise DataError(f"{option}={local}: not a checkpoint objm can load safely "
-                            f"(expected one of {', '.join(CHECKPOINT_SUFFIXES)})")
-        paths["checkpoint"] = local
-    else:
-        for wf in spec.files:
-            names = (*wf.hf_filenames, wf.filename) if wf.role == "checkpoint" else (wf.filename,)
-            found = next((local / n for n in names if (local / n).is_file()), None)
-            if found is None and wf.role == "checkpoint":
-                candidates = _checkpoints_in(local)
-                if len(candidates) == 1:
-                    found = candidates[0]
-                elif len(candidates) > 1:
-                    raise DataError(f"{option}={local} holds several checkpoints "
-                                    f"({', '.join(p.name for p in candidates)}); name one file")
-            if found is None and wf.required:
-                raise WeightsMissingError(spec.identity, f"{option}={local} holds no {wf.role} file "
-                                          f"(looked for {', '.join(names)})", option=option)
-            if found is not None:
-                paths[wf.role] = found
-        if "checkpoint" not in paths:  # a spec without a checkpoint role: take the folder's only one
-            candidates = _checkpoints_in(local)
-            if len(candidates) != 1:
-                raise WeightsMissingError(spec.identity, f"{option}={local} holds no single checkpoint file",
-                                          option=option)
-            paths["checkpoint"] = candidates[0]
-    digest = file_fingerprint(paths["checkpoint"])
-    identity = f"{spec.family}:{spec.arch}/file:{paths['checkpoint'].name}#{digest[:12]}"
-    return ResolvedWeights(identity=identity, fingerprint=f"{identity}:{digest}", paths=paths, source="local")
-
-
-# --- the public entry points -----------------------------------------------------------------
-
-
-def resolve(spec: WeightsSpec, *, local: str | os.PathLike | None = None, download: bool | None = None,
-            progress: bool = True, option: str = "matcher.weights") -> ResolvedWeights:
-    """Find ``spec``'s weights: explicit path → local caches → download (unless offline).
-
-    Args:
-        spec: the weights wanted.
-        local: an explicit file or directory (``matcher.weights=…``); it wins and is never
-            replaced by a cached or downloaded copy.
-        download: allow a download; None = unless :func:`is_offline`.
-        progress: draw a progress bar while downloading.
-        option: the config key of ``local``, named in error messages.
-
-    Returns:
-        The resolved weights.
-
-    Raises:
-        WeightsMissingError: not given, not cached, and not downloadable now (offline or
-            the download failed); one line with the pull command and the local-path option.
-        DataError: a local path that is not a loadable checkpoint, or a download that fails
-            its integrity check.
-    """
-    if local not in (None, ""):
-        return _resolve_local(spec, Path(str(local)), option)
-    paths = locate(spec)
-    if paths is not None:
-        return ResolvedWeights(spec.identity, fingerprint_cached(spec, paths), paths, "cache")
-    if download is None:
-        download = not is_offline()
-    if not download:
-        env = next((v for v in OFFLINE_ENV if os.environ.get(v)), OFFLINE_ENV[0])
-        raise WeightsMissingError(spec.identity, f"not in the local cache, and {env}=1 forbids downloads",
-                                  option=option)
-    from objm.weights.fetch import download
-
-    paths = {wf.role: download(spec, wf, progress=progress) for wf in spec.files if wf.required}
-    return ResolvedWeights(spec.identity, fingerprint_cached(spec, paths), paths, "download")
-
-
-def pull(spec: WeightsSpec, *, progress: bool = True) -> ResolvedWeights:
-    """Download ``spec`` into objm's cache (``objm models pull``), checking integrity.
-
-    See :func:`objm.weights.fetch.pull`.
-    """
-    from objm.weights.fetch import pull as _pull
-
-    return _pull(spec, progress=progress)
-
-
-def describe_paths(paths: Iterable[Path]) -> str:
-    """The folder that holds the files (for tables)."""
-    folders = sorted({str(p.parent) for p in paths})
-    return folders[0] if len(folders) == 1 else ", ".join(folders)
