@@ -23,7 +23,7 @@ from objm_robots.panda.gripper import MAX_WIDTH, Gripper
 from objm_robots.panda.motion import DEFAULT_TIME_LIMIT, Motion
 from objm_robots.panda.robot import HOME, PandaArm
 from objm_robots.panda.settings import GRASPS, PandaSettings
-from objm_robots.panda.timing import StageTimer
+from objm.runs.timer import StageTimer
 from objm_robots.world import Catalogue, Render, Table, World
 from objm_robots.world.occlusion import visible_fractions
 from objm_robots.panda.pose import body_centre, centre_offset

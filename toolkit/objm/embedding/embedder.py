@@ -9,12 +9,12 @@ same key are embedded again). All three are re-exported by :mod:`objm.embedding.
 from __future__ import annotations
 
 import hashlib
-import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from objm.runs.timer import StageTimer
 from objm.types import Crop
 
 if TYPE_CHECKING:  # annotations only (the cache module imports this one)
@@ -64,7 +64,12 @@ class CachedEmbedder:
         self.digest = digest
         self.embedded = 0
         self.hits = 0
-        self.seconds = {"hash": 0.0, "cache_read": 0.0, "embed": 0.0, "cache_write": 0.0}
+        self.timer = StageTimer(("hash", "cache_read", "embed", "cache_write"))
+
+    @property
+    def seconds(self) -> dict[str, float]:
+        """Seconds per stage: hashing crops, reading the cache, embedding, writing the cache."""
+        return self.timer.seconds
 
     def __call__(self, items: Sequence[Any]) -> np.ndarray:
         """Embeddings of ``items``, in order: cached ones read, the rest computed and stored.
@@ -78,16 +83,16 @@ class CachedEmbedder:
         items = list(items)
         if not items:
             return np.zeros((0, 0), dtype=np.float32)
-        t = time.perf_counter()
+        self.timer.restart_lap()
         if self.cache is None:
             out = np.asarray(self.encode(items), dtype=np.float32)
             self.embedded += len(items)
-            self.seconds["embed"] += time.perf_counter() - t
+            self.timer.lap("embed")
             return out
         keys = [entry_key(self.key(it), self.digest(it)) for it in items]
-        t = self._tick("hash", t)
+        self.timer.lap("hash")
         found, missing = self.cache.get_many(keys)
-        t = self._tick("cache_read", t)
+        self.timer.lap("cache_read")
         fresh = None
         if missing:
             # Duplicates within one call are embedded once.
@@ -96,9 +101,9 @@ class CachedEmbedder:
                 first.setdefault(keys[i], i)
             todo = list(first.values())
             fresh = np.asarray(self.encode([items[i] for i in todo]), dtype=np.float32)
-            t = self._tick("embed", t)
+            self.timer.lap("embed")
             self.cache.put_many([keys[i] for i in todo], fresh)
-            t = self._tick("cache_write", t)
+            self.timer.lap("cache_write")
             self.embedded += len(todo)
             row_of = {keys[i]: r for r, i in enumerate(todo)}
         dim = fresh.shape[1] if fresh is not None else next(iter(found.values())).shape[0]
@@ -111,8 +116,3 @@ class CachedEmbedder:
         # Every item is either embedded now or a hit (the cache, or a duplicate in this call).
         self.hits += len(items) - (len(row_of) if fresh is not None else 0)
         return out
-
-    def _tick(self, stage: str, since: float) -> float:
-        now = time.perf_counter()
-        self.seconds[stage] += now - since
-        return now
