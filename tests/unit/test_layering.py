@@ -55,7 +55,7 @@ def test_help_lists_rearrange_from_entry_point():
     app_module = _app()
     result = CliRunner().invoke(app_module.app, ["--help"])
     assert result.exit_code == 0, result.output
-    assert "│ rearrange " in result.output and "From objm: see objm rearrange --help." in result.output
+    assert "│ rearrange " in result.output and "Simulated rearrangement (the paper" in result.output
     result = CliRunner().invoke(app_module.app, ["rearrange", "--help"])
     assert result.exit_code == 0, result.output
     assert "Rearrange a simulated table" in result.output

@@ -62,9 +62,17 @@ class _Listed(click.Command):
     """A command plugin as ``objm --help`` lists it: from entry-point metadata, nothing imported."""
 
 
+#: One-line summaries of the command plugins objm itself ships (listed without importing them).
+BUILTIN_SUMMARIES = {
+    "rearrange": "Simulated rearrangement (the paper's Table III): segment, match, pick and place with a Panda.",
+}
+
+
 def _listed(name: str, ep: metadata.EntryPoint) -> click.Command:
     dist = getattr(getattr(ep, "dist", None), "name", None) or "a plugin"
-    return _Listed(name, help=f"From {dist}: see objm {name} --help.", short_help=f"From {dist}: see objm {name} --help.")
+    summary = BUILTIN_SUMMARIES.get(name) if dist == "objm" else None
+    text = summary or f"From {dist}: see objm {name} --help."
+    return _Listed(name, help=text, short_help=text)
 
 
 class _Commands(TyperGroup):
