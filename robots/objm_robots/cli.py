@@ -37,12 +37,12 @@ def print_results(results: dict[str, Any]) -> None:
     """One run: matching accuracy beside the paper's, rearrangement success, what failed, results.json."""
     from rich.table import Table
 
-    from objm.console import out
+    from objm.console import emit_table, note
 
     m = results["metrics"]
     paper = results.get("paper")
     table = Table(title="objm rearrange", header_style="bold", show_header=False)
-    table.add_column("", style="bold", no_wrap=True)
+    table.add_column("", style="bold", overflow="fold")
     table.add_column("", overflow="fold")
     rows = [
         ("matcher", str(results.get("choices", {}).get("matcher", results["matcher"]))),
@@ -62,20 +62,20 @@ def print_results(results: dict[str, Any]) -> None:
                      f"{m['occluded_in_place']} of them in place"))
     for key, value in rows:
         table.add_row(key, value)
-    out.print(table)
+    emit_table(table)
     t = results["timings_s"]
     split = ", ".join(f"{k} {t.get(k, 0):.1f}s" for k in ("physics", "rendering", "perception", "matching",
                                                          "planning"))
-    out.print(f"grasps: {results['grasp_attempts']} attempted, {results['grasp_failures']} failed; "
+    note(f"grasps: {results['grasp_attempts']} attempted, {results['grasp_failures']} failed; "
               f"moves: {results['moves']} ({results['buffer_moves']} to buffers); "
               f"time: {t['total']:.1f}s ({split})", highlight=False)
     if results.get("failures"):
-        out.print("what failed (objects out of place, by reason):", highlight=False)
+        note("what failed (objects out of place, by reason):", highlight=False)
         for reason, count in results["failures"].items():
-            out.print(f"  {count} × {reason}", highlight=False, markup=False)
+            note(f"  {count} × {reason}", highlight=False, markup=False)
     if results.get("weights") == "random":
-        out.print("[yellow]warning:[/] random weights — not a pretrained result")
-    out.print(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
+        note("[yellow]warning:[/] random weights — not a pretrained result")
+    note(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
 
 
 def print_sweep_summary(job_returns: Any) -> list[Any]:
@@ -86,7 +86,7 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
     """
     from rich.table import Table
 
-    from objm.console import out
+    from objm.console import emit_table
     from objm_robots.table3 import table3
 
     failures, finished = print_sweep_table(
@@ -98,8 +98,8 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
         t3 = Table(title="Table III (simulated): matching accuracy beside the paper's, and rearrangement success",
                    header_style="bold")
         for col in header:
-            t3.add_column(col)
+            t3.add_column(col, overflow="fold")
         for row in rows:
             t3.add_row(*row)
-        out.print(t3)
+        emit_table(t3)
     return failures

@@ -167,7 +167,7 @@ def test_config_show_resolve(cli, toy_plugins):
     cfg = yaml.safe_load(out)
     assert cfg["matcher"] == {"_name_": "random", "seed": 7}
     assert cfg["dataset"]["n_way"] == 3
-    assert "${" not in out
+    assert "${" not in "\n".join(line.split(" #")[0] for line in out.splitlines() if not line.lstrip().startswith("#"))
 
 
 def test_config_show_errors_are_one_line(cli, toy_plugins):

@@ -1,6 +1,7 @@
 """The Amazon Picking Challenge dataset (``dataset=apc``): shelf-bin image pairs as problems.
 
 Modules, lowest first: :mod:`~objm_datasets.apc.format` (the benchmark's files),
+:mod:`~objm_datasets.apc.masks` (their masks and thresholds),
 :mod:`~objm_datasets.apc.pairs` (which frame pairs make problems), :mod:`~objm_datasets.apc.dataset`
 (:class:`ApcDataset`, the plugin).
 """

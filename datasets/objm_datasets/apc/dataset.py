@@ -36,10 +36,8 @@ from objm.errors import ConfigError, DataError
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
 from objm_datasets._files import ImageFileError, crop_tag, did_you_mean, read_rgb
-from objm_datasets.apc.format import (
-    APC_OBJECTS, COLOR_PATTERN, DEFAULT_MASK_PATTERN, ApcScene, find_scenes, mask_path,
-    object_masks, visibility_index,
-)
+from objm_datasets.apc.format import APC_OBJECTS, COLOR_PATTERN, DEFAULT_MASK_PATTERN, ApcScene, find_scenes
+from objm_datasets.apc.masks import mask_path, object_masks, visibility_index
 from objm_datasets.apc.pairs import DIFFICULTIES, Candidate, candidates, valid_frame_pairs, visible_sets
 
 __all__ = ["ApcDataset", "APC_OBJECTS", "DIFFICULTIES", "BENCHMARK_URL", "DESCRIPTIONS_FILE", "default_root"]

@@ -15,7 +15,7 @@ import sys
 from typing import Iterator, Sequence
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 from objm.errors import ConfigError
 from objm_robots.world import Camera, Render, World

@@ -6,7 +6,8 @@ episode depends only on its task and seed, never on the episodes before it.
 
 The environment knows nothing about rearrangement: a task (:mod:`objm_robots.tasks`)
 arranges the scene, and a policy drives the arm through the primitives here
-(:meth:`~PandaEnv.pick`, :meth:`~PandaEnv.place`, :meth:`~PandaEnv.home`).
+(:meth:`~PandaEnv.pick`, :meth:`~PandaEnv.place`, :meth:`~PandaEnv.home`, mixed in from
+:mod:`objm_robots.panda.primitives`).
 """
 
 from __future__ import annotations
@@ -15,13 +16,14 @@ import time
 from typing import Any, Sequence
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 from objm_robots.grasping import Grasp, antipodal_grasp
 from objm_robots.panda.camera import load_egl, overhead_camera, render_view, video_camera, wrist_camera
 from objm_robots.panda.gripper import MAX_WIDTH, Gripper
 from objm_robots.panda.motion import DEFAULT_TIME_LIMIT, Motion
-from objm_robots.panda.robot import HOME, PandaArm
+from objm_robots.panda.primitives import PandaPrimitives
+from objm_robots.panda.robot import PandaArm
 from objm_robots.panda.settings import GRASPS, PandaSettings
 from objm.runs.timer import StageTimer
 from objm_robots.world import Catalogue, Render, Table, World
@@ -32,7 +34,7 @@ __all__ = ["PandaEnv", "StageTimer", "GRASPS"]
 
 
 
-class PandaEnv:
+class PandaEnv(PandaPrimitives):
     """The simulated Panda robot at a table (the ``pybullet_panda`` robot backend).
 
     Constructing it is cheap; :meth:`reset` builds each episode's simulation.
@@ -331,109 +333,7 @@ class PandaEnv:
         self.grasp_failure = self._failure = None if grasp is not None else why
         return grasp
 
-    # ---------------------------------------------------------------- primitives
-    def home(self) -> bool:
-        """Move the arm to its tucked pose, out of the overhead camera's view (False if refused)."""
-        return self.motion.joints(HOME, speed=1.5)
-
-    def pick(self, position: Sequence[float], yaw: float, opening: float) -> bool:
-        """Top-down grasp: pre-shape, approach from above, descend, close, lift.
-
-        Args:
-            position: world position of the grasp point between the finger pads.
-            yaw: direction the fingers close along (radians).
-            opening: finger opening before closing (metres).
-
-        Returns:
-            True if something is held after lifting (the fingers did not close fully),
-            False if the grasp missed or the pose is unreachable, not finite or too far
-            (:attr:`failure` says why a move was refused); the hand is then opened again.
-        """
-        held = self._pick(position, yaw, opening)
-        if not held:
-            self.gripper.open()  # type: ignore[union-attr]
-        self._failure = self.motion.failure
-        return held
-
-    def _pick(self, position: Sequence[float], yaw: float, opening: float) -> bool:
-        assert self.gripper is not None
-        self.motion.failure = None
-        x, y, z = (float(v) for v in position)
-        top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
-        approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
-        self.gripper.open(min(MAX_WIDTH, opening))
-        if not self.motion.line((x, y, top), yaw, transit):
-            return False
-        if self.settings.camera.wrist_camera:
-            self.wrist_frames.append(self.observe_wrist().rgb)
-        if not self.motion.line((x, y, z), yaw, approach):
-            self.motion.line((x, y, top), yaw, approach)
-            return False
-        self.gripper.close()
-        self._wait_fingers()
-        self.motion.line((x, y, top), yaw, approach)
-        return self.holding()
-
-    def place(self, position: Sequence[float], yaw: float, release_width: float) -> bool:
-        """Carry what is held to ``position`` at the safe height, lower it, open, retreat.
-
-        Args:
-            position: world position the grasp point is lowered to.
-            yaw: finger closing direction while placing (radians).
-            release_width: finger opening to release to (metres; a little wider than the object).
-
-        Returns:
-            False if the place pose is unreachable (:attr:`failure` says why): the hand then
-            lets the object go where it is and physics runs 0.3 s; else True.
-        """
-        placed = self._place(position, yaw, release_width)
-        if not placed:
-            self.gripper.open()  # type: ignore[union-attr]
-            self.settle(0.3, until_still=False)
-        self._failure = self.motion.failure
-        return placed
-
-    def _place(self, position: Sequence[float], yaw: float, release_width: float) -> bool:
-        assert self.gripper is not None
-        self.motion.failure = None
-        x, y, z = (float(v) for v in position)
-        top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
-        approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
-        if not self.motion.line((x, y, top), yaw, transit):
-            return False
-        if not self.motion.line((x, y, z), yaw, approach):
-            return False
-        self.gripper.open(min(MAX_WIDTH, release_width))
-        self._wait_fingers(0.4)
-        self.motion.line((x, y, top), yaw, approach)
-        return True
-
-    def holding(self, min_width: float = 0.004) -> bool:
-        """Whether the closed fingers are held apart by something."""
-        assert self.gripper is not None
-        return self.gripper.width() > min_width
-
-    def _wait_fingers(self, seconds: float = 0.6) -> None:
-        """Step until the fingers stop moving (contact or target reached)."""
-        assert self.gripper is not None
-        last = self.gripper.width()
-        for k in range(int(round(seconds / self.time_step))):
-            self.step()
-            if k % 6 == 5:
-                w = self.gripper.width()
-                if abs(w - last) < 2e-4 and k > 24:
-                    return
-                last = w
-
-    def reachable(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Whether the hand reaches straight down to table points (x, y) (vectorised)."""
-        d = np.hypot(np.asarray(x) - self.base[0], np.asarray(y) - self.base[1])
-        return (d >= self.reach[0]) & (d <= self.reach[1])
-
     # ---------------------------------------------------------------- ground truth
     def objects(self) -> list[int]:
         """Body ids of the dynamic objects on the table."""
         return list(self._objects)
-
-
-

@@ -7,7 +7,7 @@ driven and the hand closes symmetrically about its centre line, whatever touches
 
 from __future__ import annotations
 
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 from objm_robots.panda.robot import FINGER_JOINTS
 

@@ -152,7 +152,7 @@ class Motion:
 
 def _closing_yaw(orn: Sequence[float]) -> float:
     """The world direction (radians) the fingers close along, from the hand quaternion."""
-    import pybullet as p
+    from objm_robots.world.quiet_pybullet import pybullet as p
 
     rot = np.array(p.getMatrixFromQuaternion(list(orn))).reshape(3, 3)
     y = rot[:, 1]  # the fingers slide along the hand's y axis

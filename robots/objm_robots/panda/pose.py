@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 __all__ = ["body_centre", "centre_offset"]
 

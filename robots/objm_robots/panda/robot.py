@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 import pybullet_data
 
 __all__ = ["PandaArm", "IKResult", "PANDA_URDF", "ARM_JOINTS", "FINGER_JOINTS", "GRASP_LINK", "HAND_LINK"]

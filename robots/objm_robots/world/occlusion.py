@@ -27,7 +27,7 @@ import math
 from typing import Callable, Sequence
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 from objm.errors import DataError
 from objm_robots.world.scene import HeightMap, Slot, Table, _corners, _overlap, sample_slots

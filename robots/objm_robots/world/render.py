@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import pybullet as p
+from objm_robots.world.quiet_pybullet import pybullet as p
 
 from objm_robots.world.camera import Camera
 

@@ -110,6 +110,8 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
     rich_markup_mode="rich",
     cls=_Commands,
+    # -h as --help everywhere: click's sub-command contexts inherit help_option_names.
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 
@@ -135,6 +137,7 @@ def _register_commands() -> None:
     classify_cmd.register(app)
     # `rearrange` comes from the robots package through the objm.commands entry points (_Commands).
     report_cmd.register(app)
+    __import__("objm.cli.runs_cmd", fromlist=["register"]).register(app)  # `objm runs` (past runs)
     app.add_typer(config_cmd.app, name="config")
     app.add_typer(plugins_cmd.app, name="plugins")
     app.add_typer(models_cmd.app, name="models")

@@ -38,26 +38,26 @@ def print_results(results: dict[str, Any]) -> None:
     """One classify run: per-class and overall top-1/top-5 beside random guessing, and where results.json is."""
     from rich.table import Table
 
-    from objm.console import out
+    from objm.console import emit_table, note
 
     m = results["metrics"]
     per_class = Table(title=f"per class ({results['dataset']})", header_style="bold")
     for col in ("class", "crops", "top-1", "top-5"):
-        per_class.add_column(col, justify="left" if col == "class" else "right")
+        per_class.add_column(col, justify="left" if col == "class" else "right", overflow="fold")
     for label, row in m["per_class"].items():
         per_class.add_row(label, str(row["n"]), percent(row["top1"]), percent(row["top5"]))
-    out.print(per_class)
+    emit_table(per_class)
     prompts = (results.get("choices") or {}).get("prompts") or results.get("prompts")
     table = Table(title=f"objm classify: {m['n_crops']} crops, {m['n_classes']} classes", header_style="bold")
     for col in ("prompts", "top-1", "top-5"):
-        table.add_column(col, justify="left" if col == "prompts" else "right")
+        table.add_column(col, justify="left" if col == "prompts" else "right", overflow="fold")
     table.add_row(str(prompts), f"{percent(m['top1'])}  ({m['correct_top1']}/{m['n_crops']})",
                   f"{percent(m['top5'])}  ({m['correct_top5']}/{m['n_crops']})")
     table.add_row("random guess", percent(m["random_top1"]), percent(m["random_top5"]), style="dim")
-    out.print(table)
+    emit_table(table)
     if results.get("weights") == "random":
-        out.print("[yellow]warning:[/] random weights — not a pretrained result")
-    out.print(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
+        note("[yellow]warning:[/] random weights — not a pretrained result")
+    note(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
 
 
 def print_sweep_summary(job_returns: Any) -> list[Any]:

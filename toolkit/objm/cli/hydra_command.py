@@ -12,7 +12,24 @@ from typing import Any, Callable, List, Optional, Union
 
 import typer
 
+from objm.console import FORMAT_HELP
+
+CFG_HELP = "Print the composed config and run nothing: job, hydra (the hydra node) or all (as objm config show)."
+INFO_HELP = "Print the config search path, the defaults list and the chosen options, and run nothing."
 MULTIRUN_HELP = "Sweep comma lists and range(): one job, and one directory, per combination."
+FAIL_FAST_HELP = ("In a sweep (-m), skip the jobs after the first failed one. Works with Hydra's basic "
+                  "launcher (the default, jobs one after another); with hydra/launcher=joblib or submitit "
+                  "the jobs already dispatched run on.")
+
+
+class SkippedJob:
+    """What a sweep's job returns when ``--fail-fast`` skipped it after job ``after`` failed."""
+
+    def __init__(self, after: Any) -> None:
+        self.after = after
+
+    def __repr__(self) -> str:
+        return f"skipped (--fail-fast: job {self.after} failed)"
 
 
 #: A command's task, as a zero-argument function that imports and returns the task function
@@ -48,27 +65,53 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
         The command function.
     """
 
-    def task(cfg: Any) -> dict[str, Any]:
+    state: dict[str, Any] = {"multirun": False, "fail_fast": False, "failed": None, "format": "table"}
+
+    def task(cfg: Any) -> Any:
         from hydra.core.hydra_config import HydraConfig
 
         hc = HydraConfig.get()
+        if state["failed"] is not None:  # --fail-fast: an earlier job of this sweep failed
+            return SkippedJob(state["failed"])
         choices = {k: v for k, v in hc.runtime.choices.items() if not k.startswith("hydra") and v is not None}
-        results = _runner(runner)(cfg, hc.runtime.output_dir, list(hc.overrides.task), choices)
-        print_results(results)
+        try:
+            results = _runner(runner)(cfg, hc.runtime.output_dir, list(hc.overrides.task), choices)
+        except Exception:
+            if state["fail_fast"]:
+                state["failed"] = hc.job.get("num", 0)
+            raise
+        print_job(results, print_results, fmt=state["format"], multirun=state["multirun"])
         return results
 
-    @app.command(name, context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, help=help)
+    @app.command(name, context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
+                                         "help_option_names": ["-h", "--help"]}, help=help)
     def command(
         overrides: Optional[List[str]] = typer.Argument(None, help=overrides_help, show_default=False),
         multirun: bool = typer.Option(False, "-m", "--multirun", help=MULTIRUN_HELP),
+        fmt: str = typer.Option("table", "--format", help=FORMAT_HELP, metavar="table|markdown|csv|json"),
+        fail_fast: bool = typer.Option(False, "--fail-fast", help=FAIL_FAST_HELP),
+        cfg_part: Optional[str] = typer.Option(None, "--cfg", "-c", help=CFG_HELP, metavar="job|hydra|all"),
+        package: Optional[str] = typer.Option(None, "--package", "-p", help="With --cfg: print only this node."),
+        resolve: bool = typer.Option(False, "--resolve", help="With --cfg: resolve ${…} interpolations."),
+        info: bool = typer.Option(False, "--info", help=INFO_HELP),
     ) -> None:
-        from objm.config.compose import launch
+        if cfg_part is not None or info:  # Hydra's --cfg / --info: show, run nothing (objm config show)
+            from objm.cli.config_cmd import print_config, print_info
 
-        returned = launch(name, task, list(overrides or []), multirun=multirun)
-        if multirun:
-            failures = print_sweep_summary(returned)
-            if failures:
-                raise typer.Exit(code=failures[0].exit_code)
+            if info:
+                return print_info(name, list(overrides or []))
+            return print_config(name, list(overrides or []), part=cfg_part or "job", package=package,
+                                resolve=resolve)
+        from objm.config.compose import launch
+        from objm.console import formatted
+
+        state.update(multirun=multirun, fail_fast=fail_fast, failed=None, format=fmt)
+        with formatted(fmt):
+            returned = launch(name, task, list(overrides or []) + _log_to_stderr(fmt), multirun=multirun)
+            if multirun:
+                failures = print_sweep_summary(returned)
+                if failures:
+                    raise typer.Exit(code=failures[0].exit_code)
 
     return command
 
@@ -87,9 +130,10 @@ def print_sweep_table(job_returns: Any, title: str, columns: list[str],
         ``(failures, finished)``: the :class:`~objm.config.compose.JobFailure` of every failed
         job, and the results of every finished one.
     """
+    from rich.markup import escape
     from rich.table import Table
 
-    from objm.console import out
+    from objm.console import emit_json, emit_table, note, output_format
     from objm.config.compose import JobFailure
 
     flat = [jr for batch in (job_returns or []) for jr in (batch if isinstance(batch, list) else [batch])]
@@ -98,12 +142,19 @@ def print_sweep_table(job_returns: Any, title: str, columns: list[str],
         table.add_column(col, overflow="fold")
     failures: list[Any] = []
     finished: list[dict[str, Any]] = []
+    errors: dict[str, list[int]] = {}  # one error text → the jobs that failed with it
+    records: list[dict[str, Any]] = []
     for num, jr in enumerate(flat):
         value = jr._return_value  # read directly: the property re-raises a failed job's error
         where = str(jr.hydra_cfg.hydra.runtime.output_dir) if jr.hydra_cfg is not None else ""
+        record: dict[str, Any] = {"job": num, "overrides": list(jr.overrides or [])}
         if isinstance(value, dict):
             finished.append(value)
             row, where = cells(value), value["run_dir"]
+            record.update(status="finished", results=_results_record(value))
+        elif isinstance(value, SkippedJob):
+            row = [f"[dim]skipped[/] (--fail-fast, job {value.after} failed)"] + ["-"] * (len(columns) - 1)
+            record.update(status="skipped")
         else:
             if isinstance(value, JobFailure):
                 failures.append(value)
@@ -112,10 +163,70 @@ def print_sweep_table(job_returns: Any, title: str, columns: list[str],
                 why = f"{type(value).__name__}: {value}"
             else:
                 why = repr(value)
-            row = [f"[red]failed[/]: {why}"] + ["[red]failed[/]"] * (len(columns) - 1)
-        table.add_row(str(num), " ".join(jr.overrides or []), *row, where)
-    out.print(table)
+            errors.setdefault(why, []).append(num)
+            row = [f"[red]failed[/] (error {list(errors).index(why) + 1})"] + ["[red]failed[/]"] * (len(columns) - 1)
+            record.update(status="failed", error=why)
+        record["directory"] = where
+        records.append(record)
+        table.add_row(str(num), escape(" ".join(jr.overrides or [])), *row, escape(where))
+    if output_format() == "json":
+        emit_json(records)
+    else:
+        emit_table(table)
+    for ref, (why, jobs) in enumerate(errors.items(), 1):
+        note(f"[red]error {ref}[/] ({_job_list(jobs)}): {escape(why)}", highlight=False)
     return failures, finished
+
+
+def _log_to_stderr(fmt: str) -> list[str]:
+    """Hydra's overrides that send its console logs to stderr where stdout holds a machine format."""
+    if fmt == "table":
+        return []
+    # Hydra's own log (a StreamHandler) and objm's job log (conf/hydra/job_logging/objm.yaml, a RichHandler)
+    return ["hydra.hydra_logging.handlers.console.stream=ext://sys.stderr",
+            "+hydra.job_logging.handlers.console.console=ext://objm.console.err"]
+
+
+def _job_list(jobs: list[int]) -> str:
+    """``job 3``, or ``28 jobs: 0–27``, or ``3 jobs: 0, 2, 5``."""
+    if len(jobs) == 1:
+        return f"job {jobs[0]}"
+    spans: list[list[int]] = []
+    for j in jobs:
+        if spans and j == spans[-1][1] + 1:
+            spans[-1][1] = j
+        else:
+            spans.append([j, j])
+    text = ", ".join(str(a) if a == b else f"{a}–{b}" for a, b in spans)
+    return f"{len(jobs)} jobs: {text}"
+
+
+def _results_record(results: dict[str, Any]) -> dict[str, Any]:
+    """The record a job's ``results.json`` holds (what the task returned, where that file is missing)."""
+    import json
+    from pathlib import Path
+
+    path = Path(str(results.get("run_dir", ""))) / "results.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return results
+
+
+def print_job(results: dict[str, Any], print_results: Callable[[dict[str, Any]], None], *, fmt: str,
+              multirun: bool) -> None:
+    """Print one job's results in format ``fmt``: JSON prints its results.json record; in a sweep
+    the machine formats print only the sweep's table (one parseable document)."""
+    from objm.console import emit_json, formatted, note
+
+    with formatted(fmt):
+        if multirun and fmt != "table":
+            return
+        if fmt == "json":
+            emit_json(_results_record(results))
+            note(f"results: {results.get('run_dir')}/results.json", highlight=False, soft_wrap=True)
+        else:
+            print_results(results)
 
 
 def sweep_job_count(job_returns: Any) -> int:

@@ -35,11 +35,17 @@ def register(app: typer.Typer) -> None:
         metric: Optional[List[str]] = typer.Option(None, "--metric", help="Metric(s) to tabulate, repeatable "
                                                    "(default: accuracy)."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG plots."),
+        fmt: str = typer.Option("table", "--format", help="How the table is printed: table (rich), markdown "
+                                "(as report.md), csv (as report.csv) or json (as report.json). Never cut to the "
+                                "terminal's width when piped.", metavar="table|markdown|csv|json"),
     ) -> None:
-        from objm.console import err, out as console
-        from objm.errors import DataError
+        from objm.console import FORMATS, emit_json, err, out as console
+        from objm.errors import ConfigError, DataError
         from objm.reports.collect import collect
-        from objm.reports.table import build_table, to_rich, write_report
+        from objm.reports.table import build_table, to_csv, to_json, to_markdown, to_rich, write_report
+
+        if fmt not in FORMATS:
+            raise ConfigError(f"unknown --format {fmt!r}", hint=f"choose one of {', '.join(FORMATS)}")
 
         runs, skipped, notes = collect(dirs)
         for s in skipped:
@@ -48,7 +54,13 @@ def register(app: typer.Typer) -> None:
             raise DataError(f"no finished run (valid results.json) under {', '.join(str(d) for d in dirs)}",
                             hint="give the directories objm run printed (results: DIR/results.json)")
         table = build_table(runs, metrics=list(metric or []) or None, skipped=skipped, notes=notes)
-        console.print(to_rich(table))
+        if fmt == "json":
+            emit_json(to_json(table))
+        elif fmt == "table":
+            console.print(to_rich(table))
+        else:
+            console.file.write(to_markdown(table) if fmt == "markdown" else to_csv(table))
+            console.file.flush()
         for note in notes:
             err.print(f"[yellow]note[/]: {note}", highlight=False)
         target = out if out is not None else default_out(Path(dirs[0]))
@@ -59,6 +71,7 @@ def register(app: typer.Typer) -> None:
 
             raise OutputError(f"cannot write the report to {target}: {exc.strerror or exc}",
                               hint="choose another folder with --out DIR") from exc
-        console.print(f"report: {target}/report.md", highlight=False, soft_wrap=True)
+        say = console.print if fmt == "table" else err.print  # machine formats: stdout holds only the table
+        say(f"report: {target}/report.md", highlight=False, soft_wrap=True)
         for path in written[1:]:
-            console.print(f"        {path}", highlight=False, soft_wrap=True)
+            say(f"        {path}", highlight=False, soft_wrap=True)

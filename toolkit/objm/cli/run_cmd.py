@@ -52,11 +52,11 @@ def print_results(results: dict[str, Any]) -> None:
     """One run's result: a small table and the path of its results.json."""
     from rich.table import Table
 
-    from objm.console import out
+    from objm.console import emit_table, note
 
     table = Table(title="objm run", show_header=True, header_style="bold")
     for col in ("matcher", "dataset", "setting", "n_way", "problems", "accuracy"):
-        table.add_column(col, no_wrap=col in ("setting", "accuracy"))
+        table.add_column(col, overflow="fold")  # folded in a narrow terminal, never cut
     choices = results.get("choices", {})
     table.add_row(
         str(choices.get("matcher", results.get("matcher"))),
@@ -66,10 +66,10 @@ def print_results(results: dict[str, Any]) -> None:
         str(results.get("n_problems")),
         _fmt_acc(results["metrics"]),
     )
-    out.print(table)
+    emit_table(table)
     if results.get("weights") == "random":
-        out.print("[yellow]warning:[/] random weights — not a pretrained result")
-    out.print(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
+        note("[yellow]warning:[/] random weights — not a pretrained result")
+    note(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
 
 
 def print_sweep_summary(job_returns: Any) -> list[Any]:

@@ -32,6 +32,8 @@ __all__ = [
     "EntryPointConfigSource",
     "hydra_context",
     "compose",
+    "composition_error",
+    "defaults_list",
     "launch",
     "group_options",
     "option_config",
@@ -96,10 +98,45 @@ def compose(config_name: str, overrides: list[str] | None = None, *, job_name: s
         try:
             cfg = hydra.compose_config(config_name, overrides, run_mode=RunMode.RUN, with_log_configuration=False)
         except Exception as exc:
-            raise translate_hydra_error(exc) from exc
+            raise composition_error(hydra, config_name, overrides, exc) from exc
     if not with_hydra:
         cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
     return cfg
+
+
+def composition_error(hydra: Any, config_name: str, overrides: list[str], exc: BaseException) -> ConfigError:
+    """Hydra's composition error as one line; an override of a key the config lacks
+    (``n_wya=8``, ``matcher.powr=2``) names the closest keys and the plugin's parameters."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.types import RunMode
+
+    from objm.config.hydra_errors import overridden_key, unknown_key_error
+
+    key = overridden_key(exc)
+    if key is None:
+        return translate_hydra_error(exc)
+    try:  # compose again without that key's overrides, to see the keys it could have meant
+        parsed = OverridesParser.create().parse_overrides(overrides)
+        rest = [ov.input_line for ov in parsed if ov.key_or_group != key]
+        cfg = hydra.compose_config(config_name, rest, run_mode=RunMode.RUN, with_log_configuration=False)
+    except Exception:  # noqa: BLE001 - another override is wrong too: Hydra's message for this one
+        return translate_hydra_error(exc)
+    return unknown_key_error(cfg, key)
+
+
+def defaults_list(config_name: str, overrides: list[str] | None = None) -> list[tuple[str, str, str]]:
+    """The defaults list a composition uses: ``(config_path, package, parent)`` per config, in order."""
+    from hydra.types import RunMode
+
+    overrides = list(overrides or [])
+    with hydra_context(config_name) as hydra:
+        validate_group_choices(hydra, config_name, overrides)
+        try:
+            found = hydra.config_loader.compute_defaults_list(config_name=config_name, overrides=overrides,
+                                                              run_mode=RunMode.RUN)
+        except Exception as exc:
+            raise translate_hydra_error(exc) from exc
+    return [(d.config_path or "", d.package or "", d.parent or "") for d in found.defaults]
 
 
 def group_options(group: str) -> list[str]:
@@ -337,7 +374,7 @@ def launch(config_name: str, task: Callable[[DictConfig], Any], overrides: list[
             HydraConfig.instance().set_config(cfg)
             out_dir = cfg.hydra.sweep.dir if multirun else cfg.hydra.run.dir
         except Exception as exc:
-            raise translate_hydra_error(exc) from exc
+            raise composition_error(hydra, config_name, overrides, exc) from exc
         check_paths(cfg)
         if not multirun:  # a user's own folder is refused before Hydra writes .hydra/ into it
             from objm.runs.rundir import refuse_foreign_dir

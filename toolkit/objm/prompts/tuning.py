@@ -185,6 +185,127 @@ def _entry(cands: Sequence[Candidate], templates: tuple[str, ...]) -> Any:
     return LabelEntry(tuple(dict.fromkeys(p for c in cands for p in c.prompts)), ("{}",))
 
 
+@dataclass(frozen=True)
+class _Split:
+    """The crops of the K classes, split per class into tuning and held-out crops."""
+
+    keys: list[str]
+    truth_all: np.ndarray  # class index of every crop
+    feats_all: np.ndarray  # normalised image feature of every crop
+    tune_idx: np.ndarray
+    held_idx: np.ndarray
+
+    @property
+    def feats(self) -> np.ndarray:
+        return self.feats_all[self.tune_idx]
+
+    @property
+    def truth(self) -> np.ndarray:
+        return self.truth_all[self.tune_idx]
+
+
+def _check_options(selection: str, keep: int) -> None:
+    if selection not in SELECTIONS:
+        raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
+    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
+        raise ConfigError(f"--keep must be an integer >= 1, got {keep!r}")
+
+
+def _split(embedded: Embedded, index: dict[str, int], shots: int, seed: int) -> _Split:
+    """Step 1: the crops of ``index``'s classes, ``shots`` per class for tuning (by seed), the rest held out."""
+    rows = [i for i, lab in enumerate(embedded.labels) if lab in index]
+    keys = [embedded.keys[i] for i in rows]
+    truth_all = np.array([index[embedded.labels[i]] for i in rows], dtype=np.int64)
+    feats_all = l2_normalise(embedded.features[rows])
+    tune_idx, held_idx = split_per_class(keys, [embedded.labels[i] for i in rows], shots, seed)
+    if not len(held_idx):
+        raise DataError("no held-out crops: every class has a single crop", hint="add crops, or lower --shots")
+    return _Split(keys, truth_all, feats_all, tune_idx, held_idx)
+
+
+def _candidate_sums(extractor: Any, pool: dict[str, list[Candidate]], index: dict[str, int],
+                    dim: int) -> dict[int, np.ndarray]:
+    """Step 2: per class index, each candidate's sum of normalised prompt embeddings (every prompt embedded once)."""
+    texts = list(dict.fromkeys(p for cands in pool.values() for cand in cands for p in cand.prompts))
+    emb = l2_normalise(np.asarray(extractor.encode_texts(texts))) if texts else np.zeros((0, dim))
+    row_of = {t: i for i, t in enumerate(texts)}
+    return {index[c]: np.stack([emb[[row_of[p] for p in cand.prompts]].sum(0) for cand in cands])
+            for c, cands in pool.items()}
+
+
+def _features_of(before: np.ndarray, sums: dict[int, np.ndarray], sel: dict[int, list[int]]) -> np.ndarray:
+    """The K text features with the selected candidates of the tuned classes."""
+    out = before.copy()
+    for c, js in sel.items():
+        out[c] = l2_normalise(sums[c][js].sum(0))
+    return out
+
+
+def _select(split: _Split, before: np.ndarray, sums: dict[int, np.ndarray], keep: int,
+            selection: str) -> tuple[str, dict[str, dict[int, list[int]]], dict[str, Any]]:
+    """Step 3: both selections on the tuning crops; ``auto`` takes the better (top-1, then top-5; tie: cosine).
+
+    Returns:
+        ``(selection, {"cosine": sel, "accuracy": sel}, {name: objective on the tuning crops})``.
+    """
+    feats, truth = split.feats, split.truth
+    cosine_sel = select_by_cosine(feats, truth, sums, keep)
+    accuracy_sel = select_by_accuracy(feats, truth, before, sums, cosine_sel, keep)
+    sels = {"cosine": cosine_sel, "accuracy": accuracy_sel}
+    tuned = {name: objective(feats @ _features_of(before, sums, sel).T, truth) for name, sel in sels.items()}
+    if selection == "auto":
+        selection = "accuracy" if tuned["accuracy"][:2] > tuned["cosine"][:2] else "cosine"
+    return selection, sels, tuned
+
+
+def _candidate_report(cands: list[Candidate], cos: Any, i: int, sels: dict[str, dict[int, list[int]]]) -> list[dict]:
+    return [{"description": cand.description, "templates": list(cand.templates), "source": cand.source,
+             "cosine": None if v is None else round(float(v), 6),
+             "kept_by": [n for n, sel in sels.items() if j in sel.get(i, [])]}
+            for j, (cand, v) in enumerate(zip(cands, cos))]
+
+
+def _per_class(classes: list[str], index: dict[str, int], split: _Split, pool: dict[str, list[Candidate]],
+               sums: dict[int, np.ndarray], sels: dict[str, dict[int, list[int]]], chosen: dict[int, list[int]],
+               entries: dict[str, Any], m_before: dict[str, Any], m_after: dict[str, Any]) -> dict[str, Any]:
+    """The report's ``per_class`` block: counts, before/after, kept and candidate descriptions, crop keys."""
+    feats, truth, keys = split.feats, split.truth, split.keys
+    n_tune = np.bincount(truth, minlength=len(classes))
+    per_class = {}
+    for c in classes:
+        i = index[c]
+        cands = pool.get(c, [])
+        own = feats[truth == i]
+        cos = (own @ l2_normalise(sums[i]).T).mean(0) if cands and len(own) else [None] * len(cands)
+        per_class[c] = {
+            "n_tune": int(n_tune[i]), "n_held_out": m_before["per_class"][i]["n"],
+            "before": {k: m_before["per_class"][i][k] for k in ("top1", "top5")},
+            "after": {k: m_after["per_class"][i][k] for k in ("top1", "top5")},
+            "tuned": i in chosen,
+            "kept": list(entries[c].descriptions),
+            "candidates": _candidate_report(cands, cos, i, sels),
+            "tune_keys": [keys[k] for k in split.tune_idx if split.truth_all[k] == i],
+            "held_out_keys": [keys[k] for k in split.held_idx if split.truth_all[k] == i],
+        }
+    return per_class
+
+
+def _summary(selection: str, tuned: dict[str, Any], split: _Split, m_before: dict[str, Any],
+             m_after: dict[str, Any], classes: list[str], meta: dict[str, Any]) -> dict[str, Any]:
+    """The report's top level (without ``per_class``)."""
+    n = len(split.truth)
+    change = {k: None if m_before[k] is None else m_after[k] - m_before[k] for k in ("top1", "top5")}
+    return {
+        "selection": selection,
+        "tuning": {name: {"top1": obj[0] / n if n else None, "top5": obj[1] / n if n else None, "margin": obj[2]}
+                   for name, obj in tuned.items()},
+        "held_out": {"before": {k: m_before[k] for k in ("top1", "top5")},
+                     "after": {k: m_after[k] for k in ("top1", "top5")}, "change": change, "n": m_before["n"]},
+        "n_tune": int(len(split.tune_idx)), "n_held_out": int(len(split.held_idx)), "classes": classes,
+        "meta": meta,
+    }
+
+
 def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], candidates: dict[str, list[Candidate]],
                  current: Any, *, shots: int = 3, keep: int = 2, seed: int = 0, selection: str = "auto",
                  templates: Iterable[str] = ("A picture of a {}",), meta: dict[str, Any] | None = None) -> TuningResult:
@@ -208,45 +329,18 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
     """
     from objm.prompts.file_format import PromptFile
 
-    if selection not in SELECTIONS:
-        raise ConfigError(f"--selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
-    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
-        raise ConfigError(f"--keep must be an integer >= 1, got {keep!r}")
+    _check_options(selection, keep)
     templates = tuple(templates)
     classes = list(classes)
     index = {c: i for i, c in enumerate(classes)}
-    rows = [i for i, lab in enumerate(embedded.labels) if lab in index]
-    keys = [embedded.keys[i] for i in rows]
-    truth_all = np.array([index[embedded.labels[i]] for i in rows], dtype=np.int64)
-    feats_all = l2_normalise(embedded.features[rows])
-    tune_idx, held_idx = split_per_class(keys, [embedded.labels[i] for i in rows], shots, seed)
-    if not len(held_idx):
-        raise DataError("no held-out crops: every class has a single crop", hint="add crops, or lower --shots")
-    feats, truth = feats_all[tune_idx], truth_all[tune_idx]
+    split = _split(embedded, index, shots, seed)
     before = text_features(extractor, current, classes)
-
-    # Every candidate prompt embedded once; a candidate is the sum of its normalised prompt embeddings.
     pool = {c: list(candidates[c]) for c in classes if candidates.get(c)}
-    texts = list(dict.fromkeys(p for cands in pool.values() for cand in cands for p in cand.prompts))
-    emb = l2_normalise(np.asarray(extractor.encode_texts(texts))) if texts else np.zeros((0, before.shape[1]))
-    row_of = {t: i for i, t in enumerate(texts)}
-    sums = {index[c]: np.stack([emb[[row_of[p] for p in cand.prompts]].sum(0) for cand in cands])
-            for c, cands in pool.items()}
-    cosine_sel = select_by_cosine(feats, truth, sums, keep)
-    accuracy_sel = select_by_accuracy(feats, truth, before, sums, cosine_sel, keep)
+    sums = _candidate_sums(extractor, pool, index, before.shape[1])
+    selection, sels, tuned = _select(split, before, sums, keep, selection)
+    chosen = sels[selection]
 
-    def features_of(sel: dict[int, list[int]]) -> np.ndarray:
-        out = before.copy()
-        for c, js in sel.items():
-            out[c] = l2_normalise(sums[c][js].sum(0))
-        return out
-
-    tuned = {name: objective(feats @ features_of(sel).T, truth)
-             for name, sel in (("cosine", cosine_sel), ("accuracy", accuracy_sel))}
-    if selection == "auto":
-        selection = "accuracy" if tuned["accuracy"][:2] > tuned["cosine"][:2] else "cosine"
-    chosen = accuracy_sel if selection == "accuracy" else cosine_sel
-
+    # Step 4: the kept descriptions become the prompt file; the after-numbers come from its prompts.
     entries = {}
     for c in classes:
         js = chosen.get(index[c])
@@ -255,41 +349,11 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
         **(meta or {}), "shots": shots, "keep": keep, "seed": seed, "selection": selection,
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     after = text_features(extractor, prompt_file, classes)  # the file is a prompt set of its own
-    held_f, held_t = feats_all[held_idx], truth_all[held_idx]
+    held_f, held_t = split.feats_all[split.held_idx], split.truth_all[split.held_idx]
     m_before = _metrics(held_f @ before.T, held_t, len(classes))
     m_after = _metrics(held_f @ after.T, held_t, len(classes))
-    n_tune = np.bincount(truth, minlength=len(classes))
-    per_class = {}
-    for c in classes:
-        i = index[c]
-        cands = pool.get(c, [])
-        own = feats[truth == i]
-        cos = (own @ l2_normalise(sums[i]).T).mean(0) if cands and len(own) else [None] * len(cands)
-        per_class[c] = {
-            "n_tune": int(n_tune[i]), "n_held_out": m_before["per_class"][i]["n"],
-            "before": {k: m_before["per_class"][i][k] for k in ("top1", "top5")},
-            "after": {k: m_after["per_class"][i][k] for k in ("top1", "top5")},
-            "tuned": i in chosen,
-            "kept": list(entries[c].descriptions),
-            "candidates": [{"description": cand.description, "templates": list(cand.templates), "source": cand.source,
-                            "cosine": None if v is None else round(float(v), 6),
-                            "kept_by": [n for n, sel in (("cosine", cosine_sel), ("accuracy", accuracy_sel))
-                                        if j in sel.get(i, [])]}
-                           for j, (cand, v) in enumerate(zip(cands, cos))],
-            "tune_keys": [keys[k] for k in tune_idx if truth_all[k] == i],
-            "held_out_keys": [keys[k] for k in held_idx if truth_all[k] == i],
-        }
-    change = {k: None if m_before[k] is None else m_after[k] - m_before[k] for k in ("top1", "top5")}
-    report = {
-        "selection": selection,
-        "tuning": {name: {"top1": obj[0] / len(truth) if len(truth) else None,
-                          "top5": obj[1] / len(truth) if len(truth) else None, "margin": obj[2]}
-                   for name, obj in tuned.items()},
-        "held_out": {"before": {k: m_before[k] for k in ("top1", "top5")},
-                     "after": {k: m_after[k] for k in ("top1", "top5")}, "change": change, "n": m_before["n"]},
-        "n_tune": int(len(tune_idx)), "n_held_out": int(len(held_idx)), "classes": classes,
-        "meta": dict(prompt_file.meta), "per_class": per_class,
-    }
+    report = _summary(selection, tuned, split, m_before, m_after, classes, dict(prompt_file.meta))
+    report["per_class"] = _per_class(classes, index, split, pool, sums, sels, chosen, entries, m_before, m_after)
     if len(classes) < 2:
         # Classification over one label is always right: 100 % says nothing about the prompts.
         warning = (f"only one class ({classes[0] if classes else '-'}): classification over one label is always "

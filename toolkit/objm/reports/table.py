@@ -351,9 +351,9 @@ def to_rich(table: ReportTable, title: str = "objm report") -> Any:
     from rich.text import Text
 
     out = Table(title=title, header_style="bold", show_lines=False)
-    out.add_column(_row_header(table), no_wrap=True)
+    out.add_column(_row_header(table), overflow="fold")  # a row's "[key=value]" tells it apart: never cut
     for col in table.columns:
-        out.add_column(table.labels[col], justify="right")
+        out.add_column(table.labels[col], justify="right", overflow="fold")
     for row in table.rows:
         texts = []
         for col in table.columns:

@@ -8,7 +8,8 @@ Nothing reused is believed unchecked: each ``problems.jsonl`` line is sealed wit
 run's config hash and a checksum (:mod:`objm.runs.resume`), and on resume its counts are
 re-derived from its assignment; ``results.json`` is reused only under the same config
 hash. One run at a time holds the directory (:mod:`objm.runs.lock`), and a non-empty folder
-that is not an objm run directory is refused rather than written into.
+that is not an objm run directory is refused rather than written into. The line logs
+(:class:`~objm.runs.problem_log.ProblemLog`) live in :mod:`objm.runs.problem_log`.
 """
 
 from __future__ import annotations
@@ -18,17 +19,16 @@ import json
 import logging
 import math
 import os
-import time
 from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
 
 from objm.errors import ConfigError, DataError, OutputError
-from objm.io import atomic as objm_io
 from objm.io.atomic import atomic_write_json, atomic_write_text
+from objm.runs.problem_log import FLUSH_EVERY, FLUSH_SECONDS, ProblemLog
 from objm.runs.resume import PROBLEM_FIELDS  # noqa: F401  (re-exported: it used to live here)
-from objm.runs.resume import config_hash, config_knobs, read_sealed_records, seal, verify_problem_record
+from objm.runs.resume import config_hash, config_knobs, read_sealed_records, verify_problem_record
 from objm.runs.lock import LOCK, run_dir_lock
 
 __all__ = ["RunDir", "ProblemLog", "RESULTS_SCHEMA_VERSION", "PRESENTATION_KNOBS", "RESULT_NEUTRAL_KNOBS",
@@ -47,11 +47,6 @@ PRESENTATION_KNOBS = ("plots", "plot_problems", "plot_problem")
 #: Top-level knobs left out of the config hash that seals resume state: they change neither
 #: a problem nor its score (a shard's lines are the unsharded run's lines of those problems).
 RESULT_NEUTRAL_KNOBS = (*PRESENTATION_KNOBS, "shard")
-
-#: Records a log buffers before it writes them (a crash loses at most these, redone on resume).
-FLUSH_EVERY = 200
-#: … or after this many seconds, whichever comes first.
-FLUSH_SECONDS = 1.0
 
 log = logging.getLogger("objm.run")
 
@@ -77,87 +72,6 @@ def _without(config: Any, keys: Iterable[str]) -> Any:
         return config
     drop = set(keys)
     return {k: v for k, v in config.items() if k not in drop}
-
-
-def _disk_error(path: Path, exc: OSError, saved: int) -> OutputError:
-    """The one-line error of a failed write to a run directory's log (disk full, …)."""
-    why = "no space left on device" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
-    return OutputError(
-        f"cannot write {path}: {why}; nothing already saved is lost ({saved} line(s) written by this run are "
-        f"kept, and the records not yet flushed are redone by a rerun)",
-        hint="free space, then rerun the same command with the same hydra.run.dir to resume")
-
-
-class ProblemLog:
-    """Appends records to a JSON-lines log (``problems.jsonl``…), flushing in batches.
-
-    Each flush writes whole lines and fsyncs, so a crash loses at most the records of
-    the last second, which a resumed run recomputes. A write that fails (disk full) is
-    undone (the file is cut back to its last whole line) and raised as one
-    :class:`~objm.errors.OutputError`; the log then stops writing.
-
-    Args:
-        path: the ``problems.jsonl`` file.
-        flush_every: flush after this many records (default :data:`FLUSH_EVERY`) …
-        flush_seconds: … or this many seconds, whichever comes first.
-        sealed: ``(config_hash, config_knobs)``: seal each record (:func:`objm.runs.resume.seal`).
-    """
-
-    def __init__(self, path: Path, flush_every: int | None = None, flush_seconds: float | None = None,
-                 sealed: tuple[str, dict[str, Any]] | None = None) -> None:
-        self.path = path
-        self._buffer: list[str] = []
-        self._flush_every = FLUSH_EVERY if flush_every is None else flush_every
-        self._flush_seconds = FLUSH_SECONDS if flush_seconds is None else flush_seconds
-        self._last = time.monotonic()
-        self._sealed = sealed
-        self._broken = False
-        self.written = 0
-
-    def add(self, record: dict[str, Any]) -> None:
-        """Queue one record (flushed soon)."""
-        if self._sealed is not None:
-            record = seal(record, *self._sealed)
-        self._buffer.append(json.dumps(record, separators=(",", ":")))
-        if len(self._buffer) >= self._flush_every or time.monotonic() - self._last >= self._flush_seconds:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write queued records to disk.
-
-        Raises:
-            OutputError: the write failed (e.g. ``ENOSPC``); what was flushed before stays.
-        """
-        if not self._buffer or self._broken:
-            return
-        data = ("\n".join(self._buffer) + "\n").encode("utf-8")
-        try:
-            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-            try:
-                start = os.fstat(fd).st_size
-                try:
-                    objm_io.write_all(fd, data)
-                except OSError:
-                    try:  # leave no torn line behind
-                        os.ftruncate(fd, start)
-                    except OSError:
-                        pass
-                    raise
-            finally:
-                os.close(fd)
-        except OSError as exc:
-            self._broken = True
-            self._buffer.clear()
-            raise _disk_error(self.path, exc, self.written) from exc
-        self.written += len(self._buffer)
-        self._buffer.clear()
-        self._last = time.monotonic()
-
-    def __enter__(self) -> "ProblemLog":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.flush()
 
 
 class RunDir:
@@ -262,7 +176,9 @@ class RunDir:
 
     def problem_log(self, config: dict[str, Any]) -> ProblemLog:
         """An appender for new problem records, sealed for ``config``."""
-        return ProblemLog(self.problems_path, sealed=self.seal_for(config))
+        # This module's FLUSH_* (re-exported from objm.runs.problem_log), read at each call.
+        return ProblemLog(self.problems_path, flush_every=FLUSH_EVERY, flush_seconds=FLUSH_SECONDS,
+                          sealed=self.seal_for(config))
 
     @property
     def failures_path(self) -> Path:
@@ -272,7 +188,7 @@ class RunDir:
         """An appender for problems the dataset could not build; restarted by each run."""
         if self.failures_path.exists():
             self.failures_path.unlink()  # failed problems are retried, so old failures are stale
-        return ProblemLog(self.failures_path, flush_every=1)
+        return ProblemLog(self.failures_path, flush_every=1, flush_seconds=FLUSH_SECONDS)
 
     def write_results(self, results: dict[str, Any]) -> Path:
         """Write ``results.json`` atomically; returns its path.

@@ -1,0 +1,96 @@
+"""``objm runs``: a table of past runs, newest first, with the command that resumes an unfinished one."""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+HELP = """List past runs (run, classify, rearrange) under DIR, newest first.
+
+Each row: command, matcher, dataset/setting, status (finished, partial = killed or \
+running, damaged = unreadable results.json or config.yaml), the headline metric, \
+problems/crops/episodes, weights, wall time, date and directory. An unfinished run \
+is followed by the command line that resumes it.
+
+Example: objm runs outputs --command run --since 2d"""
+
+
+class Format(str, Enum):
+    table = "table"
+    json = "json"
+
+
+def _wall(seconds: float | None) -> str:
+    if seconds is None:
+        return "n/a"
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, secs = divmod(int(round(seconds)), 60)
+    return f"{minutes // 60}h{minutes % 60:02d}m" if minutes >= 60 else f"{minutes}m{secs:02d}s"
+
+
+def _metric(run) -> str:
+    from objm.console import percent
+
+    if run.value is None:
+        return "n/a"
+    value = percent(run.value) if 0 <= run.value <= 1 else f"{run.value:g}"
+    return value if run.metric == "accuracy" else f"{run.metric} {value}"
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``runs`` command to ``app``."""
+
+    @app.command("runs", help=HELP)
+    def runs(
+        dirs: Optional[List[Path]] = typer.Argument(None, help="Folders searched for run directories "
+                                                    "(default: outputs).", show_default=False),
+        command: Optional[str] = typer.Option(None, "--command", help="Only runs of this command "
+                                              "(run, classify, rearrange)."),
+        matcher: Optional[str] = typer.Option(None, "--matcher", help="Only runs of this matcher (e.g. colour_hist)."),
+        since: Optional[str] = typer.Option(None, "--since", help="Only runs since a date (YYYY-MM-DD) or a span "
+                                            "back from now (30m, 6h, 2d, 1w)."),
+        fmt: Format = typer.Option(Format.table, "--format", help="table, or json (a list of records)."),
+    ) -> None:
+        from rich.table import Table
+        from rich.text import Text
+
+        from objm.console import err, out
+        from objm.errors import ConfigError
+        from objm.reports.runs import HEADLINE, filter_runs, list_runs, parse_since
+
+        if command is not None and command not in HEADLINE:
+            raise ConfigError(f"--command {command!r} is not an objm command that writes runs",
+                              hint=f"use one of {', '.join(HEADLINE)}")
+        cutoff = parse_since(since) if since is not None else None
+        folders = list(dirs or [Path("outputs")])
+        found = filter_runs(list_runs(folders), command=command, matcher=matcher, since=cutoff)
+        if fmt is Format.json:
+            out.print_json(json.dumps([r.record() for r in found]))
+            return
+        if not found:
+            err.print(f"no runs under {', '.join(str(d) for d in folders)}"
+                      + (" match the filters" if command or matcher or since else ""), highlight=False)
+            return
+        table = Table(title=f"{len(found)} run(s), newest first")
+        for name in ("command", "matcher", "dataset/setting", "status", "metric", "count", "weights", "wall",
+                     "date", "directory"):
+            table.add_column(name, overflow="fold")
+        for r in found:
+            colour = {"finished": "green", "partial": "yellow", "damaged": "red"}[r.status]
+            where = "/".join(x for x in (r.dataset, r.setting) if x) or "?"
+            count = "n/a" if r.count is None else f"{r.count} {r.unit or ''}".strip()
+            cells = [r.command or "?", r.matcher or "?", where, r.status, _metric(r), count, r.weights or "n/a",
+                     _wall(r.wall_s), r.when().strftime("%Y-%m-%d %H:%M"), r.directory]
+            table.add_row(*(Text(c, style=colour if c is r.status else "") for c in cells))
+        out.print(table)
+        for r in found:
+            if r.status == "finished":
+                continue
+            out.print(f"{r.status} {r.directory}: {r.reason or ''}", highlight=False, markup=False, soft_wrap=True)
+            if r.resume:
+                out.print(f"  resume: {r.resume}", highlight=False, markup=False, soft_wrap=True)
