@@ -101,3 +101,16 @@ def test_config_show_lvis_class_rule_and_no_comments(cli) -> None:
     assert code == 0, err
     assert "#" not in plain
     assert yaml.safe_load(plain) == commented
+
+
+def test_prompts_tune_cfg_and_info_print_and_run_nothing(cli, tmp_path) -> None:
+    out_file = tmp_path / "tuned.yaml"
+    code, job, err = cli("prompts", "tune", "--cfg", "job", "dataset=sim", "n_problems=3", "--out", str(out_file))
+    assert code == 0, err
+    data = yaml.safe_load(job)
+    assert data["n_problems"] == 3 and data["dataset"]["_name_"] == "sim" and "hydra" not in data
+    code, shown, err = cli("config", "show", "--command", "prompts_tune", "dataset=sim", "n_problems=3")
+    assert code == 0 and job == shown
+    code, out, err = cli("prompts", "tune", "--info", "dataset=sim")
+    assert code == 0 and "Defaults list" in out and "dataset/sim" in out
+    assert not out_file.exists()  # nothing was tuned

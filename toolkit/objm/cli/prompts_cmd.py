@@ -43,10 +43,23 @@ def tune(
                                   "or accuracy."),
     out: Path = typer.Option(Path("prompts_tuned.yaml"), "--out", help="The prompt file to write (the report "
                              "goes to <out stem>.report.json)."),
+    cfg_part: Optional[str] = typer.Option(None, "--cfg", "-c", help="Print the composed config and stop: job, "
+                                           "hydra or all (as Hydra's --cfg).", show_default=False),
+    package: Optional[str] = typer.Option(None, "--package", "-p", help="With --cfg: only this node."),
+    resolve: bool = typer.Option(False, "--resolve", help="With --cfg: resolve interpolations."),
+    info: bool = typer.Option(False, "--info", help="Print the config search path, defaults list and chosen "
+                              "options, and stop."),
 ) -> None:
+    from objm.cli.config_cmd import print_config, print_info
     from objm.config.compose import compose
     from objm.commands.tune import run_tuning
 
+    if info:
+        print_info("prompts_tune", list(overrides or []))
+        return
+    if cfg_part is not None:
+        print_config("prompts_tune", list(overrides or []), part=cfg_part, package=package, resolve=resolve)
+        return
     cfg = compose("prompts_tune", list(overrides or []))
     ask = _ask if interactive else None
     result, paths = run_tuning(cfg, shots=shots, keep=keep, candidate_files=list(candidates or []),
