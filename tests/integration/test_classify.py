@@ -35,6 +35,7 @@ def test_summary_counts_per_class_and_confusion():
     assert m["confusion"] == {"classes": ["a", "b", "c"], "matrix": [[1, 1, 0], [1, 0, 0], [0, 0, 0]]}
 
 
+@pytest.mark.slow
 def test_classify_writes_a_run_directory_whose_numbers_the_predictions_reproduce(cli, toy_plugins, tiny_clip,
                                                                                  tmp_path):
     run = tmp_path / "run"
@@ -81,6 +82,7 @@ def test_classify_writes_a_run_directory_whose_numbers_the_predictions_reproduce
     assert code == 2 and "holds a run with a different config" in err
 
 
+@pytest.mark.slow
 def test_a_resumed_run_classifies_only_the_missing_crops(cli, toy_plugins, tiny_clip, tmp_path):
     run = tmp_path / "run"
     args = ["classify", "dataset=toy", "n_problems=2", *TINY, f"hydra.run.dir={run}", "plots=false"]
@@ -96,6 +98,7 @@ def test_a_resumed_run_classifies_only_the_missing_crops(cli, toy_plugins, tiny_
     assert not (run / "plots").exists()
 
 
+@pytest.mark.slow
 def test_classify_a_folder_of_crops_per_class(cli, tiny_clip, tmp_path):
     import cv2
 
@@ -170,6 +173,7 @@ def test_a_dataset_that_lists_its_crops_is_not_walked_problem_by_problem():
     assert source.stats["unknown_label"] == 1
 
 
+@pytest.mark.slow
 def test_every_semantic_matcher_classifies_with_the_configured_prompt_file(cli, tiny_clip, tmp_path):
     import cv2
 

@@ -126,6 +126,7 @@ def test_a_greyscale_scene_image_is_an_error_saying_to_save_it_as_rgb(root, name
 
 
 # ------------------------------------------------------------------ case 7: a missing scene folder
+@pytest.mark.slow
 def test_a_missing_scene_folder_is_a_recorded_failure_and_the_run_goes_on(cli, root, tmp_path):
     clean = tmp_path / "clean"
     code, _, err = cli("run", "matcher=colour_hist", "dataset=folder", f"dataset.root={root}",

@@ -45,6 +45,7 @@ def test_lines_are_sealed_with_the_config_and_a_checksum(cli, toy_plugins, tmp_p
     assert results["config_hash"] == a[0]["config_hash"]
 
 
+@pytest.mark.slow
 def test_foreign_problems_file_is_refused_in_one_line_naming_both_configs(cli, toy_plugins, tmp_path):
     _run(cli, tmp_path / "s7", "seed=7")
     victim = tmp_path / "s0"
@@ -92,6 +93,7 @@ def test_edited_line_is_rescored_to_the_clean_metrics(cli, toy_plugins, tmp_path
     assert sum(r["correct"] for r in lines) == clean["metrics"]["correct"]
 
 
+@pytest.mark.slow
 def test_lines_of_an_older_objm_are_untrusted_and_rescored(cli, toy_plugins, tmp_path):
     clean = _run(cli, tmp_path / "clean")
     run_dir = tmp_path / "run"

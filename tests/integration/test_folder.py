@@ -131,6 +131,7 @@ def test_an_unknown_pixel_value_in_instances_png_names_the_file(pairs_root):
         FolderDataset(root=pairs_root).problem(0, 0)
 
 
+@pytest.mark.slow
 def test_objm_run_same_and_cross_instance_pairs(cli, pairs_root, tmp_path):
     run_dir = tmp_path / "run"
     code, out, err = cli("run", "matcher=colour_hist", "dataset=folder", f"dataset.root={pairs_root}",

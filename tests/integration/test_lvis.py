@@ -231,6 +231,7 @@ def test_objm_run_on_the_fixture_shows_the_rules(fixture: dict, tmp_path: Path, 
     assert results["dataset"] == "lvis" and results["dataset_stats"]["index"] == "loaded"
 
 
+@pytest.mark.slow
 def test_objm_run_records_missing_images_and_goes_on(tmp_path: Path, cli) -> None:
     root = tmp_path / "data"
     info = make_lvis(root, classes=CLASSES[:10], n_images=10)

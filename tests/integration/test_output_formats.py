@@ -127,6 +127,7 @@ def _sweep(cli, tmp_path, *extra):
     return cli("run", "-m", *TOY, "n_way=9", "seed=0,1,2", f"hydra.sweep.dir={tmp_path / 'sw'}", *extra)
 
 
+@pytest.mark.slow
 def test_a_sweep_prints_an_error_shared_by_its_jobs_once_with_a_count(cli, toy_plugins, tmp_path):
     code, out, _ = _sweep(cli, tmp_path)
     assert code == 2
@@ -135,6 +136,7 @@ def test_a_sweep_prints_an_error_shared_by_its_jobs_once_with_a_count(cli, toy_p
     assert out.count("failed (error 1)") == 3
 
 
+@pytest.mark.slow
 def test_fail_fast_skips_the_jobs_after_the_first_failure(cli, toy_plugins, tmp_path):
     code, out, _ = _sweep(cli, tmp_path, "--fail-fast", "--format", "json")
     assert code == 2
@@ -148,6 +150,7 @@ def test_fail_fast_skips_the_jobs_after_the_first_failure(cli, toy_plugins, tmp_
     assert out.count("skipped (--fail-fast, job 0 failed)") == 2
 
 
+@pytest.mark.slow
 def test_sweep_json_holds_each_finished_jobs_results(cli, toy_plugins, tmp_path):
     code, out, err = cli("run", "-m", *TOY, "seed=0,1", f"hydra.sweep.dir={tmp_path / 'sw'}", "--format", "json")
     assert code == 0, err

@@ -81,6 +81,7 @@ def test_same_seed_same_results_different_seed_differs(cli, toy_plugins, tmp_pat
     assert a[1] != c[1]
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_to_identical_metrics(cli, toy_plugins, tmp_path, monkeypatch):
     args = ["dataset=toy", "matcher=flaky", "n_way=4", "n_problems=25"]
     _run(cli, *args, f"hydra.run.dir={tmp_path / 'full'}")
@@ -163,6 +164,7 @@ def test_killed_process_resumes_to_identical_metrics(toy_plugins, tmp_path):
     assert len(read_jsonl(jsonl)) == 60
 
 
+@pytest.mark.slow
 def test_truncated_problem_line_is_dropped_and_recomputed(cli, toy_plugins, tmp_path):
     run_dir = tmp_path / "run"
     args = ["dataset=toy", "matcher=colour_hist", "n_problems=12", f"hydra.run.dir={run_dir}"]

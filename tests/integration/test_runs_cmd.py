@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+# Each test builds several real run directories (objm run in-process): the full run covers them.
+pytestmark = pytest.mark.slow
+
 from objm.reports.runs import list_runs, parse_since
 
 

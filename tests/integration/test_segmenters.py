@@ -41,6 +41,7 @@ def scenes():
     return out
 
 
+@pytest.mark.slow
 def test_depth_tabletop_masks_match_the_ground_truth(scenes):
     seg = create_plugin("segmenter", "depth_tabletop", min_area=30)
     ious = []

@@ -297,6 +297,7 @@ def test_models_pull_and_list_through_the_cli(cli, tmp_path, monkeypatch, wide_c
     assert "│ yes " in row and str(weights_dir("url")) in out.replace("\n", "")
 
 
+@pytest.mark.slow
 def test_models_pull_unknown_name(cli):
     code, _, err = cli("models", "pull", "clip_semfaet")
     assert code == 2 and "neither a model-backed matcher/extractor nor a weights identity" in err
