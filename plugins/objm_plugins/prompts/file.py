@@ -1,35 +1,10 @@
 """Prompts from a YAML prompt file: each label's descriptions, filled into templates.
 
-The prompt file is what ``objm prompts tune`` writes and ``prompts=file prompts.path=FILE``
-reads. Full form::
-
-    # every key but `labels` is optional
-    templates: ["A picture of a {}"]        # default templates of every label ("A picture of a {}")
-    labels:
-      mug:
-        descriptions: [a white coffee mug, a mug with a handle]
-        templates: ["{}"]                   # this label only: replaces the top-level templates
-      teddy_bear: [a brown teddy bear]      # shorthand: descriptions only
-    meta:                                   # where the file came from; never used for prompts
-      model: ViT-B-32/openai
-      weights: open_clip:ViT-B-32/openai
-      shots: 3
-      seed: 0
-      date: "2024-05-01T12:00:00+0000"
-
-Simple form (e.g. ``objm_datasets/apc_descriptions.yaml``): a plain mapping
-``label: [description, ...]`` (a single string counts as one description).
-
-A label's prompts are every template filled with every description (descriptions
-outer, templates inner, duplicates dropped; a template's article before ``{}`` gives way
-to a description's own: "A picture of a {}" + "a box of crayons" → "A picture of a box
-of crayons"); a matcher embeds them and uses the normalised mean as the label's text
-feature. Descriptions are used as written; only label names that stand in for a missing
-entry (``missing: label``) are cleaned. A label is looked up by its exact name, then by
-its cleaned name (``teddy_bear`` finds an entry ``teddy bear``).
-
-Paths may be ``pkg://<package>/<file>``: a file shipped inside an installed Python
-package, e.g. ``pkg://objm_datasets/apc_descriptions.yaml``.
+``prompts=file prompts.path=FILE`` reads the file ``objm prompts tune`` writes (or a
+plain ``label: [description, ...]`` mapping such as ``objm_datasets/apc_descriptions.yaml``).
+The format — its full and simple forms, how a label's prompts are built from templates
+and descriptions, how labels are looked up, ``pkg://`` paths — is documented, read and
+written in the core: :mod:`objm.prompts.file_format`.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import yaml
 
 from objm.errors import DataError, ObjmError
 
-__all__ = ["DuplicateKeyError", "StrictSafeLoader", "load_yaml", "load_yaml_text"]
+__all__ = ["DuplicateKey", "DuplicateKeyError", "StrictSafeLoader", "load_yaml", "load_yaml_text"]
 
 
 class DuplicateKeyError(DataError):
@@ -39,15 +39,22 @@ class StrictSafeLoader(yaml.SafeLoader):
                     continue  # SafeLoader reports unhashable keys itself
                 line = key_node.start_mark.line + 1
                 if key in seen:
-                    raise _Duplicate(key, seen[key], line)
+                    raise DuplicateKey(key, seen[key], line)
                 seen[key] = line
         return super().construct_mapping(node, deep=deep)
 
 
-class _Duplicate(Exception):
+class DuplicateKey(Exception):
+    """What :class:`StrictSafeLoader` raises: the repeated key and both lines (not yet the file)."""
+
     def __init__(self, key: Any, first: int, second: int) -> None:
         super().__init__(key, first, second)
         self.key, self.first, self.second = key, first, second
+
+    def error(self, source: str) -> DuplicateKeyError:
+        """The one-line error for a user, naming ``source``."""
+        return DuplicateKeyError(f"{source}: duplicate key {self.key!r} (lines {self.first} and {self.second}); "
+                                 "keep one of them")
 
 
 def load_yaml_text(text: str, source: str = "<string>") -> Any:
@@ -63,11 +70,8 @@ def load_yaml_text(text: str, source: str = "<string>") -> Any:
     """
     try:
         return yaml.load(text, Loader=StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
-    except _Duplicate as dup:
-        raise DuplicateKeyError(
-            f"{source}: duplicate key {dup.key!r} (lines {dup.first} and {dup.second}); "
-            "keep one of them"
-        ) from None
+    except DuplicateKey as dup:
+        raise dup.error(source) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

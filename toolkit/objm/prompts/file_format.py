@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from objm.errors import ConfigError, DataError
-from objm.io.strict_yaml import load_yaml_text
+from objm.io.strict_yaml import DuplicateKey, StrictSafeLoader
 from objm.prompts.templates import DEFAULT_TEMPLATES, check_templates, clean_label, fill_templates
 
 __all__ = ["PromptFile", "LabelEntry", "read_prompt_file", "parse_prompt_data", "write_prompt_file",
@@ -244,14 +244,15 @@ def read_prompt_file(path: str | os.PathLike) -> PromptFile:
                         hint="write one with `objm prompts tune … --out FILE`, or check prompts.path") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise DataError(f"cannot read prompt file {file}: {exc}") from None
-    try:
-        yaml.safe_load(text)  # syntax errors first, reported with their line
+    try:  # one parse; a duplicate key is an error, never "last one wins"
+        data = yaml.load(text, Loader=StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+    except DuplicateKey as dup:
+        raise dup.error(f"prompt file {file}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
         detail = getattr(exc, "problem", None) or exc
         raise DataError(f"prompt file {file} is not valid YAML{where}: {detail}") from None
-    data = load_yaml_text(text, f"prompt file {file}")  # a duplicate key is an error, never "last one wins"
     return parse_prompt_data(data, file)
 
 
