@@ -26,6 +26,7 @@ import yaml
 
 from objm.errors import ConfigError, DataError, OutputError
 from objm.io.atomic import atomic_write_json, atomic_write_text
+from objm.io.strict_yaml import load_yaml
 from objm.runs.problem_log import FLUSH_EVERY, FLUSH_SECONDS, ProblemLog
 from objm.runs.resume import PROBLEM_FIELDS  # noqa: F401  (re-exported: it used to live here)
 from objm.runs.resume import config_hash, config_knobs, read_sealed_records, verify_problem_record
@@ -116,11 +117,8 @@ class RunDir:
         cfg_path = self.path / CONFIG
         resumed = False
         if cfg_path.exists():
-            try:
-                old = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
-            except (OSError, yaml.YAMLError):
-                old = None
-            if not isinstance(old, dict):  # objm writes it atomically: this is not objm's file
+            old = _read_config(cfg_path)
+            if old is None:  # objm writes it atomically: this is not objm's file
                 raise ConfigError(f"the run directory {self.path} holds a {CONFIG} that is not an objm run's config",
                                   hint="choose a new hydra.run.dir=DIR, or delete that directory to start over")
             ignore = tuple(ignore)
@@ -232,12 +230,9 @@ class RunDir:
         except DataError as exc:
             log.warning("%s; recomputing it from %s", exc.message, self.problems_path)
             return None
-        try:
-            old = yaml.safe_load((self.path / CONFIG).read_text(encoding="utf-8"))
-        except (OSError, yaml.YAMLError):
-            return None
+        old = _read_config(self.path / CONFIG)
         ignore = tuple(ignore)
-        if not isinstance(old, dict) or _diff(_without(old, ignore), _without(config, ignore)):
+        if old is None or _diff(_without(old, ignore), _without(config, ignore)):
             return None  # another config: prepare() reports it
         metrics = results["metrics"]
         if (results.get("status") != "complete" or results.get("schema_version") != RESULTS_SCHEMA_VERSION
@@ -265,6 +260,18 @@ class RunDir:
             DataError: the file exists but is truncated or malformed.
         """
         return read_results(self.results_path) if self.results_path.exists() else None
+
+
+def _read_config(path: Path) -> dict[str, Any] | None:
+    """A run directory's ``config.yaml`` as a mapping, or None if unreadable, not YAML or ambiguous.
+
+    Read strictly (a duplicate key is not objm's file: objm writes it atomically, once).
+    """
+    try:
+        old = load_yaml(path)
+    except DataError:
+        return None
+    return old if isinstance(old, dict) else None
 
 
 def _metrics_add_up(metrics: dict[str, Any]) -> bool:
