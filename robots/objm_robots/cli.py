@@ -8,7 +8,7 @@ a job runs. The core CLI imports nothing from ``objm_robots``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import typer
 
@@ -19,6 +19,13 @@ OVERRIDES_HELP = ("Hydra overrides, e.g. matcher=colour_hist segmenter=depth_tab
                   "scene.setting=cross_instance episodes=3 hydra.run.dir=DIR.")
 
 
+def _task() -> Callable[..., dict[str, Any]]:
+    """The task each ``objm rearrange`` job runs, imported only then (start-up stays light)."""
+    from objm_robots.runner import run_rearrangement
+
+    return run_rearrangement
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``rearrange`` command to ``app``."""
     hydra_command(
@@ -27,7 +34,7 @@ def register(app: typer.Typer) -> None:
         "pick and place, and measure success.\n\n"
         "Example: objm rearrange matcher=ground_truth segmenter=sim_ground_truth scene.n_objects=4 seed=0",
         overrides_help=OVERRIDES_HELP,
-        runner="objm_robots.runner:run_rearrangement",
+        runner=_task,
         print_results=print_results,
         print_sweep_summary=print_sweep_summary,
     )

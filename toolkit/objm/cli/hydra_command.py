@@ -7,8 +7,7 @@ for a sweep, a table over the jobs, exiting non-zero when a job failed.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any, Callable, List, Optional, Union
+from typing import Any, Callable, List, Optional
 
 import typer
 
@@ -34,15 +33,8 @@ class SkippedJob:
 
 #: A command's task, as a zero-argument function that imports and returns the task function
 #: (``function(cfg, run_dir, overrides, choices)``), so that start-up stays light and a reader can
-#: follow the call; or, the older form, its ``"module:function"`` path.
-Runner = Union[Callable[[], Callable[..., dict[str, Any]]], str]
-
-
-def _runner(runner: Runner) -> Callable[..., dict[str, Any]]:
-    if not isinstance(runner, str):
-        return runner()
-    module, _, attr = runner.partition(":")  # the "module:function" form (objm rearrange, for now)
-    return getattr(importlib.import_module(module), attr)
+#: follow the call.
+Runner = Callable[[], Callable[..., dict[str, Any]]]
 
 
 def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str, runner: Runner,
@@ -75,7 +67,7 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
             return SkippedJob(state["failed"])
         choices = {k: v for k, v in hc.runtime.choices.items() if not k.startswith("hydra") and v is not None}
         try:
-            results = _runner(runner)(cfg, hc.runtime.output_dir, list(hc.overrides.task), choices)
+            results = runner()(cfg, hc.runtime.output_dir, list(hc.overrides.task), choices)
         except Exception:
             if state["fail_fast"]:
                 state["failed"] = hc.job.get("num", 0)
