@@ -10,7 +10,8 @@ import typer
 HELP = """Tabulate runs and sweeps (rows matchers, columns settings) beside the paper's figures.
 
 Collects results.json from run and multirun directories, merges the shards of one config,
-prints the table and writes report.md, report.csv, report.json and PNG plots to --out.
+prints the table and writes report.md, report.csv, report.json and PNG plots to --out
+(--html: also report.html, one self-contained page with the runs' pictures).
 
 Example: objm report outputs/run-multirun/2026-01-01_12-00-00"""
 
@@ -34,7 +35,13 @@ def register(app: typer.Typer) -> None:
                                            "the first run)."),
         metric: Optional[List[str]] = typer.Option(None, "--metric", help="Metric(s) to tabulate, repeatable "
                                                    "(default: accuracy)."),
+        sort: Optional[str] = typer.Option(None, "--sort", help="Rank the rows by this tabulated metric, best first "
+                                           "(mean over its columns), e.g. --sort f1; default: the paper's row order.",
+                                           metavar="METRIC"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG plots."),
+        html: bool = typer.Option(False, "--html/--no-html", help="Also write report.html: one self-contained page "
+                                  "(no network) with the table, the plots and per run a gallery of its problems or "
+                                  "episodes, filterable to the wrong matches."),
         fmt: str = typer.Option("table", "--format", help="How the table is printed: table (rich), markdown "
                                 "(as report.md), csv (as report.csv) or json (as report.json). Never cut to the "
                                 "terminal's width when piped.", metavar="table|markdown|csv|json"),
@@ -53,7 +60,7 @@ def register(app: typer.Typer) -> None:
         if not runs:
             raise DataError(f"no finished run (valid results.json) under {', '.join(str(d) for d in dirs)}",
                             hint="give the directories objm run printed (results: DIR/results.json)")
-        table = build_table(runs, metrics=list(metric or []) or None, skipped=skipped, notes=notes)
+        table = build_table(runs, metrics=list(metric or []) or None, skipped=skipped, notes=notes, sort=sort)
         if fmt == "json":
             emit_json(to_json(table))
         elif fmt == "table":
@@ -66,6 +73,10 @@ def register(app: typer.Typer) -> None:
         target = out if out is not None else default_out(Path(dirs[0]))
         try:
             written = write_report(table, runs, target, plots=plots)
+            if html:
+                from objm.reports.html import write_html
+
+                written += write_html(table, runs, target, pictures=[p for p in written if p.suffix == ".png"])
         except OSError as exc:
             from objm.errors import OutputError
 
