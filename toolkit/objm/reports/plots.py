@@ -4,35 +4,44 @@
   target to the source it was assigned, green if correct, red if wrong, grey dashed if
   the target has no valid partner (not counted).
 * :func:`plot_similarity` — one problem's similarity matrix (targets × sources) as a heat
-  map, the assignment outlined in the same colours.
-* :func:`plot_deterioration` — accuracy against setting difficulty per matcher (the
-  paper's deterioration curve), the paper's figures dashed in the same colour.
+  map, its values printed with the decimals their range needs, the chosen match outlined
+  in the same colours, the true match (ground truth) as a white dashed box, a legend below.
+* :func:`plot_deterioration` — accuracy per setting and matcher (the paper's deterioration
+  curve), the paper's figures dashed in the same colour where they are of the same setting
+  (:mod:`objm.reports.deterioration`, re-exported here).
 * :func:`plot_confusion` — a per-class confusion matrix (``objm classify``).
 
+Each ``plot_*`` writes the figure its ``*_figure`` twin builds (tests read a figure's texts
+back from the twin). With ``random_weights=True`` (a run whose matcher used random weights)
+a picture carries a red "random weights" label (:func:`mark_random_weights`). What the
+plots write on themselves is computed, as plain data, in :mod:`objm.reports.plot_marks`.
+
 Figures are built on :class:`matplotlib.figure.Figure` with an Agg canvas, never through
-pyplot: no global backend is chosen or changed, nothing opens a window, and parallel jobs
-share no state. matplotlib is imported only when a plot is drawn, so ``objm --help`` and
-a run with ``plots=false`` never load it.
+pyplot (:mod:`objm.reports.figures`): no global backend is chosen or changed, nothing opens
+a window, and parallel jobs share no state. matplotlib is imported only when a plot is
+drawn, so ``objm --help`` and a run with ``plots=false`` never load it.
 """
 
 from __future__ import annotations
 
 import logging
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from objm.reports.deterioration import CurveGroup, deterioration_figure, plot_deterioration
+from objm.reports.figures import CORRECT, UNCOUNTED, WRONG, mark_random_weights, new_figure, save_png
+from objm.reports.plot_marks import (BOX_KINDS, RANDOM_WEIGHTS_LABEL, similarity_boxes, similarity_cell_texts,
+                                     similarity_decimals)
+
 __all__ = ["RunPlots", "CurveGroup", "problem_plot_paths", "plot_match", "plot_similarity",
-           "plot_deterioration", "plot_confusion", "safe_name"]
+           "plot_deterioration", "plot_confusion", "safe_name", "mark_random_weights", "match_figure",
+           "similarity_figure", "deterioration_figure", "confusion_figure", "RANDOM_WEIGHTS_LABEL",
+           "similarity_decimals", "CORRECT", "WRONG", "UNCOUNTED"]
 
 log = logging.getLogger("objm.plots")
-
-CORRECT, WRONG, UNCOUNTED = "#1a9850", "#d73027", "#8c8c8c"
-_DPI = 100
-
 
 def safe_name(text: str) -> str:
     """``text`` as a file-name part (``sim:000042`` → ``sim_000042``)."""
@@ -45,25 +54,6 @@ def problem_plot_paths(folder: Path, problem_id: str) -> tuple[Path, Path]:
     return folder / f"match_{name}.png", folder / f"similarity_{name}.png"
 
 
-def _figure(width: float, height: float, layout: str | None = None) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=_DPI, layout=layout)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig: Any, path: Path) -> Path:
-    """Write ``fig`` as a PNG atomically (a reader never sees half a file)."""
-    from objm.io.atomic import atomic_open
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_open(path, "wb", fsync=False) as fh:
-        fig.savefig(fh, format="png", dpi=_DPI, bbox_inches="tight")
-    return path
-
-
 def _line_colour(ok: bool | None) -> tuple[str, str]:
     return (CORRECT, "-") if ok is True else (WRONG, "-") if ok is False else (UNCOUNTED, "--")
 
@@ -72,25 +62,14 @@ def _score(per_target: Sequence[bool | None]) -> tuple[int, int]:
     return sum(1 for v in per_target if v is True), sum(1 for v in per_target if v is not None)
 
 
-def plot_match(problem: Any, assignment: Sequence[int], per_target: Sequence[bool | None], path: Path,
-               title: str | None = None) -> Path:
-    """Draw one problem's matches: targets on top, sources below, a line per assignment.
-
-    Args:
-        problem: the :class:`~objm.types.MatchingProblem` (its crops' images and labels).
-        assignment: per target, the source index it was assigned, or -1.
-        per_target: per target, True (correct), False (wrong) or None (no valid partner).
-        path: the PNG to write.
-        title: the figure title; default the problem id and its score.
-
-    Returns:
-        ``path``.
-    """
+def match_figure(problem: Any, assignment: Sequence[int], per_target: Sequence[bool | None],
+                 title: str | None = None, *, random_weights: bool = False) -> Any:
+    """The figure :func:`plot_match` writes (its arguments, without the path)."""
     from matplotlib.lines import Line2D
 
     targets, sources = list(problem.target), list(problem.source)
     cols = max(len(targets), len(sources), 1)
-    fig = _figure(min(24.0, max(4.0, 1.0 * cols)), 3.4)
+    fig = new_figure(min(24.0, max(4.0, 1.0 * cols)), 3.4)
     ax = fig.add_subplot(1, 1, 1)
     box, top = 0.9, 1.7  # crop cell size; bottom edge of the target row
 
@@ -128,134 +107,124 @@ def plot_match(problem: Any, assignment: Sequence[int], per_target: Sequence[boo
         if ok in kinds]
     if handles:
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=3, fontsize=7, frameon=False)
-    return _save(fig, path)
+    if random_weights:
+        mark_random_weights(fig)
+    return fig
 
 
-def plot_similarity(similarity: np.ndarray, problem: Any, assignment: Sequence[int],
-                    per_target: Sequence[bool | None], path: Path, title: str | None = None) -> Path:
-    """Draw a similarity matrix (rows targets, columns sources) with the assignment outlined.
+def plot_match(problem: Any, assignment: Sequence[int], per_target: Sequence[bool | None], path: Path,
+               title: str | None = None, *, random_weights: bool = False) -> Path:
+    """Draw one problem's matches: targets on top, sources below, a line per assignment.
 
     Args:
-        similarity: the ``(n_target, n_source)`` matrix the assigner saw.
-        problem: the problem (tick labels: crop labels).
-        assignment: per target, the assigned source index or -1.
-        per_target: per target, True / False / None (outline colour).
+        problem: the :class:`~objm.types.MatchingProblem` (its crops' images and labels).
+        assignment: per target, the source index it was assigned, or -1.
+        per_target: per target, True (correct), False (wrong) or None (no valid partner).
         path: the PNG to write.
-        title: the figure title; default the problem id.
+        title: the figure title; default the problem id and its score.
+        random_weights: the matcher used random weights: mark the picture so (:func:`mark_random_weights`).
 
     Returns:
         ``path``.
     """
+    return save_png(match_figure(problem, assignment, per_target, title, random_weights=random_weights), path)
+
+
+#: Outline styles of the heat map's boxes (:data:`~objm.reports.plot_marks.BOX_KINDS`): colour, width, dashes.
+_BOX_STYLE = {"correct": (CORRECT, 2.8, "-"), "wrong": (WRONG, 2.8, "-"), "uncounted": (UNCOUNTED, 2.2, "--"),
+              "truth": ("white", 1.6, (0, (2.0, 1.4)))}
+_TRUTH_INSET = 0.15  # the true-match box sits inside the cell, so a chosen box around it stays visible
+
+
+def _box_artist(kind: str, row: float = 0.0, col: float = 0.0, legend: bool = False) -> Any:
+    from matplotlib import patheffects
     from matplotlib.patches import Rectangle
 
+    colour, width, style = _BOX_STYLE[kind]
+    inset = _TRUTH_INSET if kind == "truth" else 0.0
+    patch = Rectangle((col - 0.5 + inset, row - 0.5 + inset), 1 - 2 * inset, 1 - 2 * inset, fill=False,
+                      edgecolor=colour, lw=width, ls=style, label=BOX_KINDS[kind] if legend else None)
+    if kind == "truth":  # white on a dark outline: seen on every colour of the map (and on the legend's white)
+        patch.set_path_effects([patheffects.withStroke(linewidth=width + 1.8, foreground="black")])
+    return patch
+
+
+def similarity_figure(similarity: np.ndarray, problem: Any, assignment: Sequence[int],
+                      per_target: Sequence[bool | None], title: str | None = None, *,
+                      random_weights: bool = False) -> Any:
+    """The figure :func:`plot_similarity` writes (its arguments, without the path)."""
     sim = np.asarray(similarity, dtype=float)
     n_t, n_s = sim.shape
-    fig = _figure(min(16.0, 2.5 + 0.45 * n_s), min(14.0, 1.8 + 0.42 * n_t))
+    texts, exponent = similarity_cell_texts(sim)
+    shown = sim / 10.0 ** exponent  # the colour bar reads in the cells' scale
+    fig = new_figure(min(16.0, 3.2 + 0.5 * n_s), min(14.0, 2.6 + 0.42 * n_t), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
-    image = ax.imshow(sim, cmap="viridis", aspect="auto", interpolation="nearest")
-    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="similarity")
+    image = ax.imshow(shown, cmap="viridis", aspect="auto", interpolation="nearest")
+    scale = f" (×10$^{{{exponent}}}$)" if exponent else ""
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label=f"similarity{scale}")
     ax.set_yticks(range(n_t), [f"t{i} {c.label or '?'}" for i, c in enumerate(problem.target)], fontsize=7)
     ax.set_xticks(range(n_s), [f"s{j} {c.label or '?'}" for j, c in enumerate(problem.source)], fontsize=7,
                   rotation=45, ha="right")
     ax.set_ylabel("target")
     ax.set_xlabel("source")
     if n_t * n_s <= 144:  # numbers stay legible up to about 12 × 12
-        finite = sim[np.isfinite(sim)]
-        middle = float(finite.mean()) if finite.size else 0.0
+        finite = shown[np.isfinite(shown)]
+        middle = float(finite.min() + finite.max()) / 2 if finite.size else 0.0
+        size = 6 if max((len(t) for row in texts for t in row), default=0) > 6 else 7
         for i in range(n_t):
             for j in range(n_s):
-                ax.text(j, i, f"{sim[i, j]:.2f}", ha="center", va="center", fontsize=6,
-                        color="black" if sim[i, j] > middle else "white")
-    for i, a in enumerate(assignment):
-        if 0 <= int(a) < n_s:
-            colour, style = _line_colour(per_target[i] if i < len(per_target) else None)
-            ax.add_patch(Rectangle((int(a) - 0.5, i - 0.5), 1, 1, fill=False, edgecolor=colour, lw=2.5, ls=style))
+                ax.text(j, i, texts[i][j], ha="center", va="center", fontsize=size,
+                        color="black" if shown[i, j] > middle else "white")
+    kinds = []
+    for box in similarity_boxes(problem, assignment, per_target):
+        ax.add_patch(_box_artist(box.kind, box.row, box.col))
+        kinds.append(box.kind)
+    handles = [_box_artist(k, legend=True) for k in BOX_KINDS if k in kinds]
+    if handles:
+        fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=7, frameon=False,
+                   handlelength=1.6, handleheight=1.2)
     ax.set_title(title or f"{problem.id}: similarity (targets × sources)", fontsize=9)
-    return _save(fig, path)
+    if random_weights:
+        mark_random_weights(fig)
+    return fig
 
 
-@dataclass
-class CurveGroup:
-    """One panel of the deterioration plot: settings along x, one curve per matcher.
+def plot_similarity(similarity: np.ndarray, problem: Any, assignment: Sequence[int],
+                    per_target: Sequence[bool | None], path: Path, title: str | None = None, *,
+                    random_weights: bool = False) -> Path:
+    """Draw a similarity matrix (rows targets, columns sources): the chosen and the true matches outlined.
 
-    Attributes:
-        title: the panel title (dataset and setting family).
-        x_labels: the settings, easiest first.
-        ours: matcher → values in percent per setting (None = missing: a gap, never 0).
-        paper: matcher → the paper's percent per setting (None where it has none).
-    """
-
-    title: str
-    x_labels: list[str]
-    ours: dict[str, list[float | None]] = field(default_factory=dict)
-    paper: dict[str, list[float | None]] = field(default_factory=dict)
-    paper_source: str = ""  # e.g. "Table I"; shown in the panel title
-
-
-def _nan(values: Sequence[float | None]) -> np.ndarray:
-    return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
-
-
-def plot_deterioration(groups: Sequence[CurveGroup], path: Path, ylabel: str = "accuracy [%]") -> Path:
-    """Draw accuracy against setting difficulty per matcher, one panel per group.
-
-    Our values are solid lines with dots; the paper's are dashed in the same colour with
-    open markers. A missing value breaks the line (NaN) instead of dropping to zero.
+    Cells print their values with as many decimals as the range needs to tell them apart,
+    values under 0.01 scaled (the scale in the colour bar's label;
+    :func:`~objm.reports.plot_marks.similarity_cell_texts`). Each target's chosen source is
+    outlined in its outcome's colour (green correct, red wrong, grey dashed not counted);
+    its true match(es) by a white dashed box inside the cell; a legend names them.
 
     Args:
-        groups: the panels.
+        similarity: the ``(n_target, n_source)`` matrix the assigner saw.
+        problem: the problem (tick labels: crop labels; true matches: its ground truth).
+        assignment: per target, the assigned source index or -1.
+        per_target: per target, True / False / None (outline colour).
         path: the PNG to write.
-        ylabel: the y-axis label.
+        title: the figure title; default the problem id.
+        random_weights: the matcher used random weights: mark the picture so.
 
     Returns:
         ``path``.
     """
-    n = max(1, len(groups))
-    cols = min(3, n)
-    rows = (n + cols - 1) // cols
-    fig = _figure(5.2 * cols, 3.8 * rows, layout="constrained")  # panel titles clear of the row above
-    names = sorted({name for g in groups for name in (*g.ours, *g.paper)}, key=list(
-        dict.fromkeys(name for g in groups for name in (*g.ours, *g.paper))).index)
-    palette = {name: f"C{k % 10}" for k, name in enumerate(names)}
-    for k, group in enumerate(groups):
-        ax = fig.add_subplot(rows, cols, k + 1)
-        x = np.arange(len(group.x_labels))
-        for name in names:
-            if name in group.ours:
-                ax.plot(x, _nan(group.ours[name]), "-o", color=palette[name], lw=2, ms=5, label=name)
-            if any(v is not None for v in group.paper.get(name, ())):
-                ax.plot(x, _nan(group.paper[name]), "--", marker="o", mfc="none", color=palette[name], lw=1.2,
-                        ms=5, alpha=0.8, label=f"{name} (paper)")
-        ax.set_xticks(x, group.x_labels, rotation=20 if len(group.x_labels) > 3 else 0, fontsize=8)
-        ax.set_xlim(-0.3, max(len(group.x_labels) - 0.7, 0.3))
-        ax.set_ylim(0, 102)  # a curve at 100 % stays visible
-        ax.set_ylabel(ylabel)
-        ax.set_title(group.title + (f"\n(paper: {group.paper_source})" if group.paper_source and group.paper else ""),
-                     fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, loc="best")
-    fig.suptitle("accuracy against setting difficulty (paper: dashed)", fontsize=11)
-    return _save(fig, path)
+    return save_png(similarity_figure(similarity, problem, assignment, per_target, title,
+                                   random_weights=random_weights), path)
 
 
-def plot_confusion(matrix: Any, classes: Sequence[str], path: Path, title: str = "confusion matrix") -> Path:
-    """Draw a per-class confusion matrix, rows true class, columns predicted, rows normalised.
-
-    Args:
-        matrix: ``(K, K)`` counts, ``matrix[true][predicted]``.
-        classes: the K class names.
-        path: the PNG to write.
-        title: the figure title.
-
-    Returns:
-        ``path``.
-    """
+def confusion_figure(matrix: Any, classes: Sequence[str], title: str = "confusion matrix", *,
+                     random_weights: bool = False) -> Any:
+    """The figure :func:`plot_confusion` writes (its arguments, without the path)."""
     counts = np.asarray(matrix, dtype=float)
     totals = counts.sum(axis=1, keepdims=True)
     share = np.divide(counts, totals, out=np.zeros_like(counts), where=totals > 0)
     k = len(classes)
     size = min(18.0, 3.0 + 0.3 * k)
-    fig = _figure(size + 1.0, size)
+    fig = new_figure(size + 1.0, size)
     ax = fig.add_subplot(1, 1, 1)
     image = ax.imshow(share, cmap="Blues", vmin=0, vmax=1, interpolation="nearest")
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="share of the true class")
@@ -265,7 +234,26 @@ def plot_confusion(matrix: Any, classes: Sequence[str], path: Path, title: str =
     ax.set_xlabel("predicted")
     ax.set_ylabel("true")
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    if random_weights:
+        mark_random_weights(fig)
+    return fig
+
+
+def plot_confusion(matrix: Any, classes: Sequence[str], path: Path, title: str = "confusion matrix", *,
+                   random_weights: bool = False) -> Path:
+    """Draw a per-class confusion matrix, rows true class, columns predicted, rows normalised.
+
+    Args:
+        matrix: ``(K, K)`` counts, ``matrix[true][predicted]``.
+        classes: the K class names.
+        path: the PNG to write.
+        title: the figure title.
+        random_weights: the model used random weights: mark the picture so.
+
+    Returns:
+        ``path``.
+    """
+    return save_png(confusion_figure(matrix, classes, title, random_weights=random_weights), path)
 
 
 class RunPlots:
@@ -281,12 +269,13 @@ class RunPlots:
         first: how many of the first scored problems to plot.
         problem_id: one more problem to plot, by id (or None).
         matcher: the matcher's name, for titles.
+        random_weights: the matcher used random weights: every picture is marked so.
     """
 
     def __init__(self, folder: Path, *, enabled: bool, first: int = 1, problem_id: str | None = None,
-                 matcher: str = "") -> None:
+                 matcher: str = "", random_weights: bool = False) -> None:
         self.folder, self.enabled, self.first = Path(folder), enabled, first
-        self.problem_id, self.matcher = problem_id, matcher
+        self.problem_id, self.matcher, self.random_weights = problem_id, matcher, bool(random_weights)
         self._items: list[tuple[Any, np.ndarray, np.ndarray, list[bool | None]]] = []
         self._taken = 0
 
@@ -319,10 +308,12 @@ class RunPlots:
             head = f"{self.matcher} · {problem.id}" if self.matcher else problem.id
             try:
                 written.append(plot_match(problem, assignment, per_target, match_png,
-                                          title=f"{head}: {correct}/{valid} correct"))
+                                          title=f"{head}: {correct}/{valid} correct",
+                                          random_weights=self.random_weights))
                 if similarity.size:
                     written.append(plot_similarity(similarity, problem, assignment, per_target, sim_png,
-                                                   title=f"{head}: similarity (targets × sources)"))
+                                                   title=f"{head}: similarity (targets × sources)",
+                                                   random_weights=self.random_weights))
             except Exception as exc:  # noqa: BLE001 - see the class docstring
                 log.warning("could not draw the plots of problem %s: %s", problem.id, exc)
         self._items.clear()
