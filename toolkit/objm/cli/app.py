@@ -94,6 +94,14 @@ class _Commands(TyperGroup):
         ep = command_entry_points().get(cmd_name)
         return None if ep is None else _listed(cmd_name, ep)
 
+    def _main_shell_completion(self, ctx_args: Any, prog_name: str, complete_var: str | None = None) -> None:
+        # A completion request (_OBJM_COMPLETE=complete_bash …): objm's bash completion joins the
+        # words bash splits at "=" (matcher=cl…), registered over the one Typer has just registered.
+        from objm.cli.completion import register_shells
+
+        register_shells()
+        super()._main_shell_completion(ctx_args, prog_name, complete_var)
+
     def resolve_command(self, ctx: click.Context, args: list[str]) -> tuple[str | None, click.Command | None, list[str]]:
         name, command, rest = super().resolve_command(ctx, args)
         if isinstance(command, _Listed) and name is not None:
@@ -106,7 +114,8 @@ app = typer.Typer(
     help="Semantically grounded object matching: benchmark, tune and deploy object matchers "
     "for robotic scene rearrangement (Goodwin et al., ICRA 2022).",
     no_args_is_help=True,
-    add_completion=False,
+    # --install-completion / --show-completion (Typer's); overrides complete through objm.cli.completion.
+    add_completion=True,
     pretty_exceptions_show_locals=False,
     rich_markup_mode="rich",
     cls=_Commands,
@@ -135,6 +144,9 @@ def _register_commands() -> None:
 
     run_cmd.register(app)
     classify_cmd.register(app)
+    __import__("objm.cli.calibrate_cmd", fromlist=["register"]).register(app)  # `objm calibrate` (a fitted no-match)
+    __import__("objm.cli.match_cmd", fromlist=["register"]).register(app)  # `objm match` (one goal/current pair)
+    __import__("objm.cli.serve_cmd", fromlist=["register"]).register(app)  # `objm serve` (the matching service)
     # `rearrange` comes from the robots package through the objm.commands entry points (_Commands).
     report_cmd.register(app)
     __import__("objm.cli.runs_cmd", fromlist=["register"]).register(app)  # `objm runs` (past runs)

@@ -11,7 +11,8 @@ from typing import Any, Callable, List, Optional
 
 import typer
 
-from objm.console import FORMAT_HELP
+from objm.cli.completion import overrides_completion
+from objm.console import FORMAT_HELP, FORMATS
 
 CFG_HELP = "Print the composed config and run nothing: job, hydra (the hydra node) or all (as objm config show)."
 INFO_HELP = "Print the config search path, the defaults list and the chosen options, and run nothing."
@@ -39,7 +40,8 @@ Runner = Callable[[], Callable[..., dict[str, Any]]]
 
 def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str, runner: Runner,
                   print_results: Callable[[dict[str, Any]], None],
-                  print_sweep_summary: Callable[[Any], list[Any]]) -> Callable[..., None]:
+                  print_sweep_summary: Callable[[Any], list[Any]],
+                  aliases: dict[str, str] | None = None) -> Callable[..., None]:
     """Add a Hydra-configured command to ``app``.
 
     Args:
@@ -52,41 +54,55 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
             so start-up stays light. A ``"module:function"`` string is accepted too.
         print_results: prints one job's results.
         print_sweep_summary: prints a table over a sweep's jobs; returns the failures.
+        aliases: options that stand for a config key, e.g. ``{"--out": "calibrate.out"}``:
+            ``--out FILE`` (or ``--out=FILE``) becomes the override ``calibrate.out=FILE``.
 
     Returns:
         The command function.
     """
 
-    state: dict[str, Any] = {"multirun": False, "fail_fast": False, "failed": None, "format": "table"}
+    state: dict[str, Any] = {"multirun": False, "fail_fast": False, "failed": None, "format": "table", "typed": []}
 
     def task(cfg: Any) -> Any:
+        import time
+
         from hydra.core.hydra_config import HydraConfig
+
+        from objm.runs.runlog import log_job, log_job_end
 
         hc = HydraConfig.get()
         if state["failed"] is not None:  # --fail-fast: an earlier job of this sweep failed
             return SkippedJob(state["failed"])
         choices = {k: v for k, v in hc.runtime.choices.items() if not k.startswith("hydra") and v is not None}
+        started = time.perf_counter()
+        log_job(name, state["typed"], list(hc.overrides.task), hc.runtime.output_dir, choices)  # run.log's head
         try:
             results = runner()(cfg, hc.runtime.output_dir, list(hc.overrides.task), choices)
-        except Exception:
-            if state["fail_fast"]:
+        except BaseException as exc:
+            log_job_end(time.perf_counter() - started, exc)
+            if state["fail_fast"] and isinstance(exc, Exception):
                 state["failed"] = hc.job.get("num", 0)
             raise
+        log_job_end(time.perf_counter() - started)
         print_job(results, print_results, fmt=state["format"], multirun=state["multirun"])
         return results
 
     @app.command(name, context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
                                          "help_option_names": ["-h", "--help"]}, help=help)
     def command(
-        overrides: Optional[List[str]] = typer.Argument(None, help=overrides_help, show_default=False),
+        overrides: Optional[List[str]] = typer.Argument(None, help=overrides_help, show_default=False,
+                                                        autocompletion=overrides_completion(name)),
         multirun: bool = typer.Option(False, "-m", "--multirun", help=MULTIRUN_HELP),
-        fmt: str = typer.Option("table", "--format", help=FORMAT_HELP, metavar="table|markdown|csv|json"),
+        fmt: str = typer.Option("table", "--format", help=FORMAT_HELP, metavar="table|markdown|csv|json",
+                                autocompletion=lambda: list(FORMATS)),
         fail_fast: bool = typer.Option(False, "--fail-fast", help=FAIL_FAST_HELP),
-        cfg_part: Optional[str] = typer.Option(None, "--cfg", "-c", help=CFG_HELP, metavar="job|hydra|all"),
+        cfg_part: Optional[str] = typer.Option(None, "--cfg", "-c", help=CFG_HELP, metavar="job|hydra|all",
+                                               autocompletion=lambda: ["job", "hydra", "all"]),
         package: Optional[str] = typer.Option(None, "--package", "-p", help="With --cfg: print only this node."),
         resolve: bool = typer.Option(False, "--resolve", help="With --cfg: resolve ${…} interpolations."),
         info: bool = typer.Option(False, "--info", help=INFO_HELP),
     ) -> None:
+        overrides = aliased(list(overrides or []), aliases or {})
         if cfg_part is not None or info:  # Hydra's --cfg / --info: show, run nothing (objm config show)
             from objm.cli.config_cmd import print_config, print_info
 
@@ -97,15 +113,48 @@ def hydra_command(app: typer.Typer, name: str, *, help: str, overrides_help: str
         from objm.config.compose import launch
         from objm.console import formatted
 
-        state.update(multirun=multirun, fail_fast=fail_fast, failed=None, format=fmt)
+        typed = (["-m"] if multirun else []) + ([f"--format={fmt}"] if fmt != "table" else []) \
+            + (["--fail-fast"] if fail_fast else []) + list(overrides or [])
+        state.update(multirun=multirun, fail_fast=fail_fast, failed=None, format=fmt, typed=typed)
         with formatted(fmt):
-            returned = launch(name, task, list(overrides or []) + _log_to_stderr(fmt), multirun=multirun)
+            try:
+                returned = launch(name, task, list(overrides or []) + _log_to_stderr(fmt), multirun=multirun)
+            finally:
+                from objm.runs.runlog import release_job_logging
+
+                release_job_logging()  # run.log closed; nothing logged later lands in it
             if multirun:
                 failures = print_sweep_summary(returned)
                 if failures:
                     raise typer.Exit(code=failures[0].exit_code)
 
     return command
+
+
+def aliased(args: list[str], aliases: dict[str, str]) -> list[str]:
+    """``args`` with each alias option (``--out FILE``, ``--out=FILE``) turned into its override (``key=FILE``).
+
+    Raises:
+        ConfigError: an alias option without a value.
+    """
+    from objm.errors import ConfigError
+
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        flag, eq, value = arg.partition("=")
+        if flag in aliases and eq:
+            out.append(f"{aliases[flag]}={value}")
+        elif arg in aliases:
+            if i + 1 >= len(args):
+                raise ConfigError(f"{arg} needs a value", hint=f"e.g. {arg} FILE")
+            out.append(f"{aliases[arg]}={args[i + 1]}")
+            i += 1
+        else:
+            out.append(arg)
+        i += 1
+    return out
 
 
 def print_sweep_table(job_returns: Any, title: str, columns: list[str],
@@ -174,9 +223,9 @@ def _log_to_stderr(fmt: str) -> list[str]:
     """Hydra's overrides that send its console logs to stderr where stdout holds a machine format."""
     if fmt == "table":
         return []
-    # Hydra's own log (a StreamHandler) and objm's job log (conf/hydra/job_logging/objm.yaml, a RichHandler)
-    return ["hydra.hydra_logging.handlers.console.stream=ext://sys.stderr",
-            "+hydra.job_logging.handlers.console.console=ext://objm.console.err"]
+    # Hydra's own log (a StreamHandler); objm's job log (conf/hydra/job_logging/objm.yaml)
+    # is on objm's stderr console already.
+    return ["hydra.hydra_logging.handlers.console.stream=ext://sys.stderr"]
 
 
 def _job_list(jobs: list[int]) -> str:

@@ -24,7 +24,8 @@ from omegaconf import DictConfig
 from objm.errors import DataError
 from objm.io.images import read_image
 from objm.method.similarity import l2_normalise
-from objm.protocols import Dataset, LabelledCropsDataset
+from objm.protocols import Dataset, LabelledCropsDataset, SizedDataset
+from objm.runs import progress
 from objm.types import Crop, ProblemFailure
 
 __all__ = ["CropSource", "Embedded", "folder_crops", "dataset_crops", "crop_source", "embed_crops"]
@@ -149,12 +150,17 @@ def dataset_crops(dataset: Any, seed: int, name: str = "dataset") -> CropSource:
         if isinstance(dataset, LabelledCropsDataset):  # a dataset that can list its crops saves building problems
             yield from dataset.labelled_crops(seed)
             return
+        built = progress.stage("problems", unit="problems",
+                               total=int(dataset.n_problems) if isinstance(dataset, SizedDataset) else None).start()
         for problem in dataset.problems(seed):
             if isinstance(problem, ProblemFailure):
+                built.advance(1, failed=1)
                 yield problem
                 continue
             stats["problems"] += 1
+            built.advance(1)
             yield from (*problem.source, *problem.target)
+        built.finish()
 
     def crops(skip: set[str]) -> Iterator[Crop]:
         seen = set(skip)
@@ -206,17 +212,15 @@ def embed_crops(matcher: Any, source: CropSource, chunk_size: int = 256, show_pr
     Returns:
         The :class:`Embedded` crops.
     """
-    from contextlib import nullcontext
-
-    from objm.console import progress
+    from objm.runs.progress import Stages
 
     keys: list[str] = []
     labels: list[str] = []
     parts: list[np.ndarray] = []
-    bar = progress(transient=True)
-    task = bar.add_task("embedding crops", total=None)
     batch: list[Any] = []
-    with bar if show_progress else nullcontext():
+    # The crops' problems and the embedding (an EmbeddingMatcher's cache) report their own stages;
+    # inside a command's Stages these join its display.
+    with Stages(show=show_progress):
         for crop in itertools.chain(source.crops(set()), [None]):  # None: flush the last batch
             if crop is not None:
                 batch.append(crop)
@@ -224,7 +228,6 @@ def embed_crops(matcher: Any, source: CropSource, chunk_size: int = 256, show_pr
                 parts.append(l2_normalise(matcher.features(batch)))
                 keys.extend(c.key for c in batch)
                 labels.extend(c.label for c in batch)
-                bar.update(task, advance=len(batch))
                 batch = []
     if not keys:
         raise DataError(f"no labelled crops in {source.name}",

@@ -41,6 +41,7 @@ from objm.method.classification import TOP_K, rank_predictions, text_features
 from objm.embedding.crops import Embedded, embed_crops
 from objm.errors import ConfigError, DataError
 from objm.prompts.selection import objective, select_by_accuracy, select_by_cosine, split_per_class
+from objm.runs import progress
 from objm.method.similarity import l2_normalise
 
 __all__ = ["Candidate", "Embedded", "TuningResult", "current_candidates", "file_candidates", "typed_candidates",
@@ -337,7 +338,10 @@ def tune_prompts(extractor: Any, embedded: Embedded, classes: Sequence[str], can
     before = text_features(extractor, current, classes)
     pool = {c: list(candidates[c]) for c in classes if candidates.get(c)}
     sums = _candidate_sums(extractor, pool, index, before.shape[1])
+    selecting = progress.stage("selecting", total=len(pool), unit="classes").start()
     selection, sels, tuned = _select(split, before, sums, keep, selection)
+    selecting.advance(len(pool), candidates=sum(len(v) for v in pool.values()))
+    selecting.finish()
     chosen = sels[selection]
 
     # Step 4: the kept descriptions become the prompt file; the after-numbers come from its prompts.
