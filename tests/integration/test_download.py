@@ -117,8 +117,9 @@ def test_checksum_mismatch_removes_part_and_names_file(served: LocalServer, tmp_
     assert not dest.exists() and not dest.with_name("blob.bin.part").exists()
 
 
-def test_unreachable_server_fails_after_retries(tmp_path: Path) -> None:
-    with pytest.raises(DataError, match="failed after 2 attempt"):
+def test_unreachable_server_fails_at_once(tmp_path: Path) -> None:
+    # The connect probe answers before any attempt (and retry) is made.
+    with pytest.raises(DataError, match=r"127\.0\.0\.1 is unreachable \(connection refused\)"):
         download_file("http://127.0.0.1:9/x.bin", tmp_path / "x.bin", progress=False, retries=1, timeout=2)
 
 

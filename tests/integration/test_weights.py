@@ -187,6 +187,7 @@ def test_hf_download_uses_objm_cache_and_retries_a_corrupt_copy(isolated, monkey
                                   blob="0" * 64 if corrupt else None))
 
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_download)
+    monkeypatch.setattr("objm.weights.network.probe", lambda url, **kw: None)  # the hub "answers"
     resolved = resolve(_hf_spec(), progress=False)
     assert resolved.source == "download" and resolved.checkpoint.name == "pytorch_model.bin"
     assert str(weights_dir("huggingface")) in str(resolved.checkpoint)
@@ -203,6 +204,7 @@ def test_hf_download_failure_is_a_missing_weights_error(monkeypatch):
         raise ConnectionError("Name or service not known")
 
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", no_network)
+    monkeypatch.setattr("objm.weights.network.probe", lambda url, **kw: None)  # the probe passes, the download fails
     with pytest.raises(WeightsMissingError, match="download from Hugging Face repo org/tiny failed"):
         resolve(_hf_spec(), progress=False)
 
@@ -285,13 +287,15 @@ def test_models_pull_and_list_through_the_cli(cli, tmp_path, monkeypatch, wide_c
             "checkpoint", name, url=f"https://example.invalid/{name}", sha256_prefix=_sha(served / name)[:8]),))
         if arch == "alexnet" else real(arch, tag))
     code, _, err = cli("models", "pull", "alexnet_s")
-    assert code == 2 and "objm models pull torchvision:alexnet/IMAGENET1K_V1" in err  # offline
+    assert code == 2 and "OBJM_OFFLINE=1 is set" in err and "objm models pull" not in err  # offline
     monkeypatch.delenv("OBJM_OFFLINE")
     with LocalServer(served) as server:
         monkeypatch.setenv("OBJM_WEIGHTS_MIRROR", server.url)
         code, out, err = cli("models", "pull", "alexnet_s", "torchvision:alexnet/IMAGENET1K_V1")
     assert code == 0, err
-    assert out.count("torchvision:alexnet/IMAGENET1K_V1: downloaded, verified") == 1
+    rows = [line for line in out.splitlines() if "torchvision:alexnet/IMAGENET1K_V1" in line]
+    assert len(rows) == 2 and all("│ ok " in row for row in rows)
+    assert len(server.state.requests) == 1  # one download serves both names
     code, out, _ = cli("models", "list")
     row = next(line for line in out.splitlines() if "│ alexnet_s " in line)
     assert "│ yes " in row and str(weights_dir("url")) in out.replace("\n", "")

@@ -25,9 +25,12 @@ def build_plugin(kind: str, node: DictConfig) -> Any:
         PluginError: the constructor rejected its config with a TypeError/ValueError.
     """
     from objm.registry import build_plugin_checked
+    from objm.weights.network import requested_by
 
     try:
         kwargs = plugin_config(node)
     except Exception as exc:  # unresolvable interpolation and similar
         raise ConfigError(f"invalid {kind} config: {' '.join(str(exc).split())}") from exc
-    return build_plugin_checked(kind, plugin_name(node, kind), **kwargs)
+    name = plugin_name(node, kind)
+    with requested_by(f"{kind} {name}"):  # named in "contacting HOST to fetch the weights … for matcher X"
+        return build_plugin_checked(kind, name, **kwargs)

@@ -6,6 +6,10 @@ Shared by every part of objm that fetches data or weights (LVIS, APC, model weig
   transfer with an HTTP ``Range`` request, checks the result (sha256, md5 or size)
   and only then renames it to ``dest`` — so ``dest`` existing means "complete and
   verified", and a crash never leaves a file that looks finished.
+- before the first request the host is probed with one short TCP connect
+  (:mod:`objm.io.reachability`, ``$OBJM_CONNECT_TIMEOUT``, default 3 s): no route is a
+  one-line :class:`~objm.io.reachability.HostUnreachableError` in seconds, not ``timeout``
+  seconds per attempt; ``purpose=`` first says on stderr what is contacted and why.
 - :func:`check_expectations` / :func:`validate_fetch_options` validate checksums
   (sha256: 64 hex digits, md5: 32) and sizes (non-negative integers) before any byte is
   requested — a checksum is text, never a number, so ``000…0`` is checked, not skipped.
@@ -31,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from objm.io.archive import extract_zip, parse_byte_size
+from objm.io.reachability import HostUnreachableError, announce, probe
 from objm.errors import ConfigError, DataError
 
 __all__ = ["download_file", "extract_zip", "file_digest", "verify_file", "check_expectations",
@@ -184,7 +189,7 @@ def _discard_part(part: Path) -> None:
 
 def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5: str | None = None,
                   expected_size: int | None = None, progress: bool = True, resume: bool = True,
-                  timeout: float = 60.0, retries: int = 3) -> Path:
+                  timeout: float = 60.0, retries: int = 3, purpose: str | None = None) -> Path:
     """Download ``url`` to ``dest``: resumable, verified, atomic.
 
     ``sha256``, ``md5`` and ``expected_size`` are validated first (see
@@ -199,6 +204,11 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
     given, else ``expected_size``, else the length the server announced — before
     ``<dest>.part`` is renamed to ``dest``.
 
+    Before the first request the host (or its proxy) is probed with one TCP connection
+    (:func:`objm.io.reachability.probe`, ``$OBJM_CONNECT_TIMEOUT`` seconds, default 3), so
+    a machine with no route fails in seconds, with one line naming the host, instead of
+    waiting ``timeout`` on every attempt.
+
     Args:
         url: ``http(s)://`` (or ``file://``) URL.
         dest: destination file; its folder is created.
@@ -210,12 +220,16 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
         timeout: seconds to wait for the server on connect and on each read.
         retries: further attempts after a transient failure (connection dropped,
             timeout, HTTP 5xx); each resumes where the last one stopped.
+        purpose: why the file is fetched, completing "contacting HOST to …"; when given,
+            that line is printed on stderr before the host is contacted.
 
     Returns:
         ``dest`` as a :class:`~pathlib.Path`.
 
     Raises:
         ConfigError: a checksum or size of the wrong form (nothing is fetched).
+        HostUnreachableError: (a :class:`~objm.errors.DataError`) the host cannot be reached
+            now; nothing was requested.
         DataError: on an HTTP error, a checksum/size mismatch, or when every attempt failed;
             the message names the URL and the file.
     """
@@ -236,6 +250,13 @@ def download_file(url: str, dest: str | Path, *, sha256: str | None = None, md5:
         if not resume or not (same or (recorded is None and (sha256 or md5))):
             _discard_part(part)  # fetched for something else, or unverifiable: start over
 
+    if purpose:
+        announce(url, purpose)
+    try:
+        probe(url)  # seconds, not `timeout` × attempts, when there is no route
+    except HostUnreachableError as exc:
+        raise HostUnreachableError(exc.host, exc.port, exc.why, proxy=exc.proxy, timeout=exc.timeout,
+                                   doing=f"download of {url} to {dest}") from None
     bar = None
     if progress:
         from objm.console import progress as make_progress

@@ -1,1 +1,2 @@
-"""Pretrained weights: where they come from (sources), how they are found or fetched (resolve, fetch) and how checkpoints load (checkpoints)."""
+"""Pretrained weights: where they come from (sources, spec_memo), how they are found or fetched (resolve, fetch,
+network) and how checkpoints load (checkpoints)."""

@@ -1,5 +1,8 @@
 """Fetching weights files: Hugging Face downloads, URL downloads, ``objm models pull``.
 
+Before each file is requested, one line on stderr says which host is contacted and why,
+and the host is probed with a short TCP connect (:func:`objm.weights.network.contact`):
+with no route, the error comes in seconds rather than after the model library's retries.
 Every download is checked before it is used (see :func:`objm.weights.store.check_integrity`);
 errors a user can fix (no network, offline, a 404) become one-line
 :class:`~objm.weights.store.WeightsMissingError` s.
@@ -12,21 +15,38 @@ import os
 from pathlib import Path
 
 from objm.errors import DataError
+from objm.io.reachability import HostUnreachableError
+from objm.weights.network import contact
 from objm.weights.store import (MIRROR_ENV, ResolvedWeights, WeightsFile, WeightsMissingError, WeightsSpec,
                                 check_integrity, fingerprint_cached, is_offline, locate_file, weights_dir)
 
-__all__ = ["download", "pull"]
+__all__ = ["download", "pull", "offline_variable"]
+
+
+def offline_variable() -> str:
+    """The variable that makes objm offline now, as ``NAME=value`` (``OBJM_OFFLINE=1``)."""
+    from objm.weights.store import OFFLINE_ENV
+
+    name = next((v for v in OFFLINE_ENV if os.environ.get(v, "").strip().lower() in ("1", "true", "yes", "on")),
+                OFFLINE_ENV[0])
+    return f"{name}={os.environ.get(name, '1').strip() or '1'}"
+
+
+#: Loggers quietened during a Hugging Face download: its retry warnings and the HTTP client's
+#: request lines would print many lines; a failure becomes objm's one-line error instead.
+_QUIET_LOGGERS = ("huggingface_hub", "httpx", "httpx2", "httpcore", "httpcore2")
 
 
 def _download_hf(wf: WeightsFile, identity: str, *, progress: bool, force: bool) -> Path:
-    hf_log = logging.getLogger("huggingface_hub")
-    level = hf_log.level
-    # Its retry warnings would print many lines; a failure becomes our one-line error instead.
-    hf_log.setLevel(logging.ERROR)
+    loggers = [logging.getLogger(name) for name in _QUIET_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
     try:
         return _hf_try(wf, identity, progress=progress, force=force)
     finally:
-        hf_log.setLevel(level)
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def _hf_try(wf: WeightsFile, identity: str, *, progress: bool, force: bool) -> Path:
@@ -61,18 +81,21 @@ def _silent_tqdm_class() -> type:
     return Silent
 
 
-def _download_url(wf: WeightsFile, identity: str, *, progress: bool) -> Path:
+def _download_url(wf: WeightsFile, identity: str, *, progress: bool, option: str) -> Path:
     from objm.io.download import download_file
 
     mirror = os.environ.get(MIRROR_ENV)
     url = f"{mirror.rstrip('/')}/{wf.filename}" if mirror else wf.url
     if not url:
-        raise WeightsMissingError(identity, f"no download location is known for {wf.filename}")
+        raise WeightsMissingError(identity, f"no download location is known for {wf.filename}", option=option)
     dest = weights_dir("url") / wf.filename
     try:
         download_file(url, dest, sha256=wf.sha256, progress=progress)
+    except HostUnreachableError as exc:
+        raise WeightsMissingError(identity, f"not in the local cache, and {exc.message}", option=option,
+                                  cause="unreachable") from None
     except DataError as exc:
-        raise WeightsMissingError(identity, " ".join(str(exc).split())[:300]) from None
+        raise WeightsMissingError(identity, " ".join(exc.message.split())[:300], option=option) from None
     problem = check_integrity(dest, wf)
     if problem is not None:
         dest.unlink(missing_ok=True)
@@ -81,22 +104,29 @@ def _download_url(wf: WeightsFile, identity: str, *, progress: bool) -> Path:
     return dest
 
 
-def download(spec: WeightsSpec, wf: WeightsFile, *, progress: bool, force: bool = False) -> Path:
+def download(spec: WeightsSpec, wf: WeightsFile, *, progress: bool, force: bool = False,
+             option: str = "matcher.weights") -> Path:
     """Fetch one file of ``spec`` into objm's cache and verify it.
+
+    One line on stderr names the host and why it is contacted; the host is probed first
+    (:func:`objm.weights.network.contact`), so no route fails in seconds.
 
     Args:
         spec: the weights it belongs to (named in errors).
         wf: the file.
         progress: draw a progress bar.
         force: download again even if a cached copy exists.
+        option: the config key of a local copy, named in errors.
 
     Returns:
         The local path.
 
     Raises:
-        WeightsMissingError: the download failed (no network, 404…).
+        WeightsMissingError: the host is unreachable (``cause="unreachable"``), or the
+            download failed (404…).
         DataError: the bytes fail their integrity check.
     """
+    contact(spec, wf, option=option)
     if wf.hf_repo:
         path = _download_hf(wf, spec.identity, progress=progress, force=force)
         problem = check_integrity(path, wf)
@@ -106,7 +136,7 @@ def download(spec: WeightsSpec, wf: WeightsFile, *, progress: bool, force: bool 
         if problem is not None:
             raise DataError(f"integrity check failed for {path} from {wf.hf_repo}: {problem}")
         return path
-    return _download_url(wf, spec.identity, progress=progress)
+    return _download_url(wf, spec.identity, progress=progress, option=option)
 
 
 def pull(spec: WeightsSpec, *, progress: bool = True) -> ResolvedWeights:
@@ -135,8 +165,9 @@ def pull(spec: WeightsSpec, *, progress: bool = True) -> ResolvedWeights:
             paths[wf.role] = found
             continue
         if is_offline():
-            raise WeightsMissingError(spec.identity, "offline (OBJM_OFFLINE/HF_HUB_OFFLINE set) and "
-                                      + ("the cached copy is corrupt" if found else "not in the local cache"))
+            where = "the cached copy is corrupt" if found else "not in the local cache"
+            raise WeightsMissingError(spec.identity, f"{where}, and {offline_variable()} is set: "
+                                      "no network was attempted", cause="offline")
         if found is not None and not wf.hf_repo and found.parent == weights_dir("url"):
             found.unlink()  # corrupt: download_file would keep a file that exists
         paths[wf.role] = download(spec, wf, progress=progress, force=found is not None)

@@ -3,8 +3,9 @@
 One *identity* string names any model's weights (see :mod:`objm.weights.store`).
 :func:`resolve` finds the files in this order: an explicit local file or directory
 (``matcher.weights=/path``) → the local caches (objm's own, then the Hugging Face and
-torch hub caches other tools fill) → a download (:mod:`objm.weights.fetch`), unless
-offline (``OBJM_OFFLINE=1`` or ``HF_HUB_OFFLINE=1``). Absent weights raise
+torch hub caches other tools fill) → a download (:mod:`objm.weights.fetch`, announced on
+stderr and preceded by a fast reachability probe, :mod:`objm.weights.network`), unless
+offline (``OBJM_OFFLINE=1`` or ``HF_HUB_OFFLINE=1``: no network at all). Absent weights raise
 :class:`WeightsMissingError`: one line, exit code 2, naming the weights, the pull
 command and the local-path option.
 
@@ -20,6 +21,7 @@ from typing import Iterable
 
 from objm.errors import DataError
 from objm.weights.fetch import download as _download
+from objm.weights.fetch import offline_variable
 from objm.weights.fetch import pull as _pull
 from objm.weights.store import (CHECKPOINT_SUFFIXES, MIRROR_ENV, OFFLINE_ENV, ResolvedWeights, WeightsFile,
                                 WeightsMissingError, WeightsSpec, check_integrity, file_fingerprint,
@@ -120,10 +122,12 @@ def resolve(spec: WeightsSpec, *, local: str | os.PathLike | None = None, downlo
     if download is None:
         download = not is_offline()
     if not download:
-        env = next((v for v in OFFLINE_ENV if os.environ.get(v)), OFFLINE_ENV[0])
-        raise WeightsMissingError(spec.identity, f"not in the local cache, and {env}=1 forbids downloads",
+        if is_offline():
+            raise WeightsMissingError(spec.identity, f"not in the local cache, and {offline_variable()} is set: "
+                                      "no network was attempted", option=option, cause="offline")
+        raise WeightsMissingError(spec.identity, "not in the local cache, and downloads are off for this lookup",
                                   option=option)
-    paths = {wf.role: _download(spec, wf, progress=progress) for wf in spec.files if wf.required}
+    paths = {wf.role: _download(spec, wf, progress=progress, option=option) for wf in spec.files if wf.required}
     return ResolvedWeights(spec.identity, fingerprint_cached(spec, paths), paths, "download")
 
 

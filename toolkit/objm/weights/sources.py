@@ -3,7 +3,9 @@
 Each builder reads the library's own registry of pretrained weights (so any
 model/pretrained pair the installed library knows works), and says which files to fetch
 and how to check them. The libraries are imported inside the builders: importing this
-module costs nothing.
+module costs nothing. Answers are remembered on disk per library version
+(:mod:`objm.weights.spec_memo`), so asking again — ``objm models list``, a run's weights
+check — imports no model library.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import re
 
 from objm.errors import ConfigError
 from objm.weights.resolve import WeightsFile, WeightsSpec
+from objm.weights.spec_memo import remembered
 
 __all__ = ["open_clip_spec", "torchvision_spec", "timm_spec", "spec_from_identity", "FAMILIES"]
 
@@ -68,7 +71,7 @@ def _hf_files(repo: str, config: str | None, checkpoints: tuple[str, ...]) -> tu
 
 
 def open_clip_spec(model: str, pretrained: str | None) -> WeightsSpec:
-    """The weights of an open_clip model.
+    """The weights of an open_clip model (remembered per open_clip version).
 
     Args:
         model: an architecture open_clip knows (``ViT-B-32``) or ``hf-hub:org/repo``.
@@ -84,6 +87,11 @@ def open_clip_spec(model: str, pretrained: str | None) -> WeightsSpec:
         repo = model[len(_HF_SCHEMA):].strip("/")
         return WeightsSpec(identity=f"open_clip:{_HF_SCHEMA}{repo}", family="open_clip", arch=model,
                            files=_hf_files(repo, _OPEN_CLIP_CONFIG, _OPEN_CLIP_CHECKPOINTS))
+    return remembered(("open_clip_spec", model, str(pretrained)), "open_clip_torch",
+                      lambda: _open_clip_spec(model, pretrained))
+
+
+def _open_clip_spec(model: str, pretrained: str | None) -> WeightsSpec:
     import open_clip
 
     models = open_clip.list_models()
@@ -111,7 +119,7 @@ def open_clip_spec(model: str, pretrained: str | None) -> WeightsSpec:
 
 
 def torchvision_spec(arch: str, tag: str) -> WeightsSpec:
-    """The weights of a torchvision classification model.
+    """The weights of a torchvision classification model (remembered per torchvision version).
 
     Args:
         arch: torchvision model name (``alexnet``, ``resnet50``).
@@ -123,6 +131,10 @@ def torchvision_spec(arch: str, tag: str) -> WeightsSpec:
     Raises:
         ConfigError: an unknown model or tag.
     """
+    return remembered(("torchvision_spec", arch, tag), "torchvision", lambda: _torchvision_spec(arch, tag))
+
+
+def _torchvision_spec(arch: str, tag: str) -> WeightsSpec:
     from torchvision.models import get_model_weights, list_models
 
     names = list_models()
@@ -139,13 +151,17 @@ def torchvision_spec(arch: str, tag: str) -> WeightsSpec:
 
 
 def timm_full_name(model: str) -> str:
-    """A timm model name with its pretrained tag (``resnet50`` → ``resnet50.a1_in1k``).
+    """A timm model name with its pretrained tag (``resnet50`` → ``resnet50.a1_in1k``; remembered per timm version).
 
     Raises:
         ConfigError: an unknown model, or one without published weights.
     """
     if model.startswith(_HF_SCHEMA):
         return model
+    return remembered(("timm_full_name", model), "timm", lambda: _timm_full_name(model))
+
+
+def _timm_full_name(model: str) -> str:
     import timm
 
     arch = model.split(".", 1)[0]
@@ -176,6 +192,10 @@ def timm_spec(model: str) -> WeightsSpec:
         repo = model[len(_HF_SCHEMA):].strip("/")
         return WeightsSpec(identity=f"timm:{_HF_SCHEMA}{repo}", family="timm", arch=model,
                            files=_hf_files(repo, "config.json", _TIMM_CHECKPOINTS))
+    return remembered(("timm_spec", model), "timm", lambda: _timm_spec(model))
+
+
+def _timm_spec(model: str) -> WeightsSpec:
     import timm
 
     full = timm_full_name(model)

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from objm.errors import ObjmError
-from objm.paths import cache_dir
+from objm.paths import cache_dir, cache_root
 
 __all__ = [
     "OFFLINE_ENV",
@@ -62,18 +62,31 @@ CHECKPOINT_SUFFIXES = (".safetensors", ".pth", ".pt", ".bin")
 
 
 class WeightsMissingError(ObjmError):
-    """A model's pretrained weights are neither given, cached, nor downloadable now."""
+    """A model's pretrained weights are neither given, cached, nor downloadable now.
+
+    Args:
+        identity: the weights (``open_clip:ViT-B-32/openai``).
+        reason: why, in a few words (shown in brackets; ``objm models pull`` shows only this).
+        option: the config key of a local copy, named in the hint.
+        cause: ``offline`` (``OBJM_OFFLINE``/``HF_HUB_OFFLINE`` set: no network was attempted),
+            ``unreachable`` (the host did not answer), or None (anything else).
+        hint: replaces the default hint (a local copy, or the pull command — run where
+            there is internet, its weights cache copied here).
+    """
 
     exit_code = 2
 
-    def __init__(self, identity: str, reason: str, *, option: str = "matcher.weights") -> None:
+    def __init__(self, identity: str, reason: str, *, option: str = "matcher.weights", cause: str | None = None,
+                 hint: str | None = None) -> None:
         super().__init__(
             f"pretrained weights {identity} are not available ({reason})",
-            hint=f"download them with `objm models pull {identity}`, or use a local copy with "
-                 f"{option}=/path/to/file",
+            hint=hint or (f"use a local copy with {option}=/path/to/file, or download them with "
+                          f"`objm models pull {identity}` (without internet here: run it on a machine with "
+                          f"internet and copy its weights cache folder to {cache_root() / 'weights'})"),
         )
         self.identity = identity
         self.reason = reason
+        self.cause = cause
 
 
 @dataclass(frozen=True)
@@ -262,17 +275,38 @@ def file_fingerprint(path: str | os.PathLike) -> str:
 # --- lookup ----------------------------------------------------------------------------------
 
 
-def _hf_lookup(wf: WeightsFile) -> Path | None:
-    from huggingface_hub import try_to_load_from_cache
+def _hf_cached(folder: Path, repo: str, filename: str, revision: str = "main") -> Path | None:
+    """``filename`` of model ``repo`` in a Hugging Face cache folder, or None (no network, no import).
 
+    The hub cache's documented layout, read as ``huggingface_hub.try_to_load_from_cache``
+    reads it: ``models--<org>--<name>/refs/<revision>`` holds the commit, and
+    ``snapshots/<commit>/<filename>`` is the file (a link into ``blobs/``). Reading it by
+    hand spares ``objm models list`` importing huggingface_hub and its HTTP stack.
+    """
+    base = folder / f"models--{repo.replace('/', '--')}"
+    if not base.is_dir() or not filename or ".." in Path(filename).parts or os.path.isabs(filename):
+        return None
+    ref = base / "refs" / revision
+    try:
+        commit = ref.read_text(encoding="utf-8").strip() if ref.is_file() else revision
+    except (OSError, UnicodeDecodeError):
+        return None
+    if not commit or "/" in commit or commit in (".", ".."):
+        return None
+    candidate = base / "snapshots" / commit / filename
+    return candidate if candidate.is_file() else None
+
+
+def _hf_lookup(wf: WeightsFile) -> Path | None:
+    assert wf.hf_repo
     for folder in _hf_cache_dirs():
         for name in wf.hf_filenames or (wf.filename,):
             try:
-                found = try_to_load_from_cache(wf.hf_repo, name, cache_dir=str(folder))
-            except Exception:  # an unreadable foreign cache is not our error: look elsewhere
+                found = _hf_cached(folder, wf.hf_repo, name)
+            except OSError:  # an unreadable foreign cache is not our error: look elsewhere
                 found = None
-            if isinstance(found, str) and os.path.isfile(found):
-                return Path(found)
+            if found is not None:
+                return found
     return None
 
 
