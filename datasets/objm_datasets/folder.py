@@ -37,8 +37,9 @@ class is)::
 
 ``pairs.csv`` is the same as a table: a header ``source,target[,match_by]``, one pair a row.
 
-One problem per pair, in file order (``n_problems`` caps the count); the crops are
-the objects with at least ``min_area`` mask pixels, shuffled by ``(seed, pair)`` so
+One problem per pair, in file order (``n_problems`` caps the count; ``n_way`` does not apply:
+a problem holds the objects its two images show, so ``objm run`` records ``n_way: null`` and
+``objects_per_problem: {min, max, mean}``); the crops are the objects with at least ``min_area`` mask pixels, shuffled by ``(seed, pair)`` so
 that list order carries no hint. Missing or unreadable images and masks, images larger
 than ``OBJM_MAX_IMAGE_PIXELS`` and scene folders that do not exist become
 :class:`~objm.types.ProblemFailure` s (the run records them and goes on); malformed

@@ -29,6 +29,9 @@ class ColourHistMatcher:
         pixels: ``crop`` (default, the paper's: every pixel of the crop) or ``mask`` (the
             object's pixels only).
 
+    Colour needs no labels, so there is no ``by`` here (``matcher.by`` is
+    :class:`~objm_plugins.matchers.ground_truth.GroundTruthMatcher`'s: what counts as the same object).
+
     Raises:
         ConfigError: if a bin count or ``pixels`` is invalid.
     """

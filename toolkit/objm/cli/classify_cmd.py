@@ -18,7 +18,9 @@ def register(app: typer.Typer) -> None:
     hydra_command(
         app, "classify",
         help="Zero-shot classification of a dataset's crops with a prompt set: top-1 and top-5 "
-        "accuracy, per class and overall, beside random guessing (the paper's Table II).\n\n"
+        "accuracy, per class and overall, beside random guessing (the paper's Table II). Crops: the "
+        "dataset's, or crops=DIR (DIR/<label>/*.png; objm data crops writes one). The run directory holds "
+        "predictions.jsonl, results.json and plots/confusion.png.\n\n"
         "Example: objm classify dataset=sim prompts=ensemble",
         overrides_help=OVERRIDES_HELP,
         runner=_task,
@@ -48,13 +50,20 @@ def print_results(results: dict[str, Any]) -> None:
         per_class.add_row(label, str(row["n"]), percent(row["top1"]), percent(row["top5"]))
     emit_table(per_class)
     prompts = (results.get("choices") or {}).get("prompts") or results.get("prompts")
-    table = Table(title=f"objm classify: {m['n_crops']} crops, {m['n_classes']} classes", header_style="bold")
+    title = f"objm classify: {m['n_crops']} crops, {m['n_classes']} classes"
+    opened = results.get("open_vocabulary")  # matcher.labels=vocabulary|auto
+    if opened:
+        title += f", open vocabulary: {opened['candidates']} candidate labels ({opened['label_set']})"
+    table = Table(title=title, header_style="bold")
     for col in ("prompts", "top-1", "top-5"):
         table.add_column(col, justify="left" if col == "prompts" else "right", overflow="fold")
     table.add_row(str(prompts), f"{percent(m['top1'])}  ({m['correct_top1']}/{m['n_crops']})",
                   f"{percent(m['top5'])}  ({m['correct_top5']}/{m['n_crops']})")
     table.add_row("random guess", percent(m["random_top1"]), percent(m["random_top5"]), style="dim")
     emit_table(table)
+    if opened and m.get("unnamed_classes"):
+        note(f"[yellow]note:[/] no candidate names {', '.join(m['unnamed_classes'])}: those crops count wrong",
+             highlight=False, soft_wrap=True)
     if results.get("weights") == "random":
         note("[yellow]warning:[/] random weights — not a pretrained result")
     note(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)

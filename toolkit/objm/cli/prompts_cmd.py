@@ -2,27 +2,33 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, List, Optional
 
 import typer
 
+from objm.cli.completion import overrides_completion
+
 app = typer.Typer(help="Prompt sets: tune text descriptions for your own objects.", no_args_is_help=True)
 
 _TUNE_HELP = (
     "Choose each class's descriptions from a few reference crops; measure on held-out crops.\n\n"
-    "Crops: the configured dataset's (dataset=…, n_problems=…) or --crops DIR (DIR/<label>/*.png). "
+    "Crops: the configured dataset's (dataset=…, n_problems=…) or crops=DIR (DIR/<label>/*.png, as objm "
+    "classify crops=DIR; --crops DIR is an alias). "
     "Candidates: --candidates FILE (a prompt file, or a plain 'label: \\[descriptions]' mapping), "
     "the current prompt set (prompts=…), LVIS synonyms (dataset=lvis), --interactive. "
     "Writes the prompt file (--out) for prompts=file prompts.path=FILE, and a JSON report beside it.\n\n"
-    "Example: objm prompts tune dataset=sim --shots 3 --keep 2 --candidates cands.yaml --out tuned.yaml"
+    "Example: objm prompts tune dataset=sim --candidates pkg://objm_datasets/sim_descriptions.yaml --shots 3 "
+    "--keep 2 --out tuned.yaml"
 )
 
 
 @app.command("tune", context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, help=_TUNE_HELP)
 def tune(
     overrides: Optional[List[str]] = typer.Argument(None, help="Hydra overrides: dataset=…, matcher.model=…, "
-                                                    "prompts=…, seed=…", show_default=False),
+                                                    "prompts=…, seed=…", show_default=False,
+                                                    autocompletion=overrides_completion("prompts_tune")),
     shots: int = typer.Option(3, "--shots", help="Reference (tuning) crops per class; the rest are held out."),
     keep: int = typer.Option(2, "--keep", help="The most descriptions kept per class."),
     candidates: Optional[List[str]] = typer.Option(None, "--candidates", help="A file of candidate descriptions "
@@ -34,8 +40,8 @@ def tune(
                                         "\\[default: on for dataset=lvis]", show_default=False),
     interactive: bool = typer.Option(False, "--interactive", help="Type candidate descriptions per class "
                                      "(';'-separated)."),
-    crops: Optional[Path] = typer.Option(None, "--crops", help="A folder of crops per class (DIR/<label>/*.png) "
-                                         "instead of the dataset."),
+    crops: Optional[Path] = typer.Option(None, "--crops", help="Alias of the override crops=DIR: a folder of "
+                                         "crops per class (DIR/<label>/*.png) instead of the dataset."),
     template: Optional[List[str]] = typer.Option(None, "--template", help="Templates of the new descriptions "
                                                  "(repeatable) \\[default: the first candidate file's, else "
                                                  "'A picture of a {}']", show_default=False),
@@ -54,18 +60,43 @@ def tune(
     from objm.config.compose import compose
     from objm.commands.tune import run_tuning
 
+    overrides = crops_alias(list(overrides or []), crops)
     if info:
-        print_info("prompts_tune", list(overrides or []))
+        print_info("prompts_tune", overrides)
         return
     if cfg_part is not None:
-        print_config("prompts_tune", list(overrides or []), part=cfg_part, package=package, resolve=resolve)
+        print_config("prompts_tune", overrides, part=cfg_part, package=package, resolve=resolve)
         return
-    cfg = compose("prompts_tune", list(overrides or []))
+    from objm.runs.runlog import console_logging
+
+    cfg = compose("prompts_tune", overrides)
     ask = _ask if interactive else None
-    result, paths = run_tuning(cfg, shots=shots, keep=keep, candidate_files=list(candidates or []),
-                               use_current=current, use_lvis=lvis, ask=ask, crops_dir=crops,
-                               templates=list(template or []) or None, selection=selection, out=out)
+    with console_logging():  # warnings as `objm run` prints them (no Hydra job here)
+        result, paths = run_tuning(cfg, shots=shots, keep=keep, candidate_files=list(candidates or []),
+                                   use_current=current, use_lvis=lvis, ask=ask, crops_dir=None,
+                                   templates=list(template or []) or None, selection=selection, out=out)
     print_tuning(result.report, paths)
+
+
+def crops_alias(overrides: list[str], crops: Optional[Path]) -> list[str]:
+    """The overrides with ``--crops DIR`` as the override ``crops=DIR`` (the spelling ``objm classify`` takes).
+
+    Raises:
+        ConfigError: both spellings, naming different folders.
+    """
+    if crops is None:
+        return overrides
+    from objm.errors import ConfigError
+
+    keys = ("crops", "+crops", "++crops")
+    given = [o.split("=", 1)[1].strip("'\"") for o in overrides if o.split("=", 1)[0] in keys]
+    if given and any(Path(g).expanduser() != crops.expanduser() for g in given):
+        raise ConfigError(f"--crops {crops} and crops={given[-1]} name different folders",
+                          hint=f"give one of them: crops={crops}")
+    # A quoted Hydra value, so a path with spaces, commas or '=' stays one string: a quote is
+    # escaped, and so are the backslashes just before a quote or the end (Hydra's quoting rule).
+    text = re.sub(r"(\\*)('|$)", lambda m: m.group(1) * 2 + ("\\'" if m.group(2) else ""), str(crops))
+    return [o for o in overrides if o.split("=", 1)[0] not in keys] + [f"crops='{text}'"]
 
 
 def _ask(label: str, existing: list[str]) -> str:

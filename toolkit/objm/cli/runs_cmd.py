@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-import json
 from enum import Enum
 from pathlib import Path
-from typing import List, Optional
+from typing import TYPE_CHECKING, List, Optional
 
 import typer
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from objm.reports.runs import RunInfo
 
 HELP = """List past runs (run, classify, rearrange) under DIR, newest first.
 
@@ -21,6 +25,8 @@ Example: objm runs outputs --command run --since 2d"""
 
 class Format(str, Enum):
     table = "table"
+    markdown = "markdown"
+    csv = "csv"
     json = "json"
 
 
@@ -54,12 +60,10 @@ def register(app: typer.Typer) -> None:
         matcher: Optional[str] = typer.Option(None, "--matcher", help="Only runs of this matcher (e.g. colour_hist)."),
         since: Optional[str] = typer.Option(None, "--since", help="Only runs since a date (YYYY-MM-DD) or a span "
                                             "back from now (30m, 6h, 2d, 1w)."),
-        fmt: Format = typer.Option(Format.table, "--format", help="table, or json (a list of records)."),
+        fmt: Format = typer.Option(Format.table, "--format", help="table (rich), markdown or csv (the table's "
+                                   "rows; notes go to stderr), or json (a list of records, more fields)."),
     ) -> None:
-        from rich.table import Table
-        from rich.text import Text
-
-        from objm.console import err, out
+        from objm.console import emit_json, emit_table, err, formatted, note
         from objm.errors import ConfigError
         from objm.reports.runs import HEADLINE, filter_runs, list_runs, parse_since
 
@@ -70,27 +74,41 @@ def register(app: typer.Typer) -> None:
         folders = list(dirs or [Path("outputs")])
         found = filter_runs(list_runs(folders), command=command, matcher=matcher, since=cutoff)
         if fmt is Format.json:
-            out.print_json(json.dumps([r.record() for r in found]))
+            emit_json([r.record() for r in found])
             return
         if not found:
             err.print(f"no runs under {', '.join(str(d) for d in folders)}"
                       + (" match the filters" if command or matcher or since else ""), highlight=False)
-            return
-        table = Table(title=f"{len(found)} run(s), newest first")
-        for name in ("command", "matcher", "dataset/setting", "status", "metric", "count", "weights", "wall",
-                     "date", "directory"):
-            table.add_column(name, overflow="fold")
-        for r in found:
-            colour = {"finished": "green", "partial": "yellow", "damaged": "red"}[r.status]
-            where = "/".join(x for x in (r.dataset, r.setting) if x) or "?"
-            count = "n/a" if r.count is None else f"{r.count} {r.unit or ''}".strip()
-            cells = [r.command or "?", r.matcher or "?", where, r.status, _metric(r), count, r.weights or "n/a",
-                     _wall(r.wall_s), r.when().strftime("%Y-%m-%d %H:%M"), r.directory]
-            table.add_row(*(Text(c, style=colour if c is r.status else "") for c in cells))
-        out.print(table)
-        for r in found:
-            if r.status == "finished":
-                continue
-            out.print(f"{r.status} {r.directory}: {r.reason or ''}", highlight=False, markup=False, soft_wrap=True)
-            if r.resume:
-                out.print(f"  resume: {r.resume}", highlight=False, markup=False, soft_wrap=True)
+            if fmt is Format.table:
+                return
+        with formatted(fmt.value):
+            emit_table(runs_table(found))  # markdown and csv: the same rows (an empty list: the header)
+            for r in found:
+                if r.status == "finished":
+                    continue
+                note(f"{r.status} {r.directory}: {r.reason or ''}", highlight=False, markup=False, soft_wrap=True)
+                if r.resume:
+                    note(f"  resume: {r.resume}", highlight=False, markup=False, soft_wrap=True)
+
+
+#: The table's columns, in order.
+COLUMNS = ("command", "matcher", "dataset/setting", "status", "metric", "count", "weights", "wall", "date",
+           "directory")
+
+
+def runs_table(found: list[RunInfo]) -> Table:
+    """The rich table of ``objm runs``: one row per run (:data:`COLUMNS`), the status coloured."""
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title=f"{len(found)} run(s), newest first")
+    for name in COLUMNS:
+        table.add_column(name, overflow="fold")
+    for r in found:
+        colour = {"finished": "green", "partial": "yellow", "damaged": "red"}[r.status]
+        where = "/".join(x for x in (r.dataset, r.setting) if x) or "?"
+        count = "n/a" if r.count is None else f"{r.count} {r.unit or ''}".strip()
+        cells = [r.command or "?", r.matcher or "?", where, r.status, _metric(r), count, r.weights or "n/a",
+                 _wall(r.wall_s), r.when().strftime("%Y-%m-%d %H:%M"), r.directory]
+        table.add_row(*(Text(c, style=colour if c is r.status else "") for c in cells))
+    return table
