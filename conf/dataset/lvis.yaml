@@ -10,6 +10,8 @@ annotations: null  # explicit annotation JSON path; null = <root>/lvis_v1_<split
 min_area: 1024  # annotations with area under 32² = 1024 pixels are dropped
 n_way: ${n_way}  # labels per problem; each gives one source and one target crop
 n_problems: ${n_problems}  # problems per run (paper: 20000)
+distractors: 0  # source-only crops per problem, of classes the problem does not use (0 = none, the paper's); [low, high] = drawn per problem
+missing: 0  # labels per problem whose source crop is left out, so their targets have no partner (0 = none, the paper's); [low, high] = drawn per problem
 padding: 0.1  # crop margin around the mask's box, a fraction of the box's longer side
 background: keep  # keep the pixels around the object, or an RGB fill such as [0, 0, 0]
 square: false  # pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole); false = objm's default, the paper is silent

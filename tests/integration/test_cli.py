@@ -308,7 +308,8 @@ def test_run_ground_truth_is_perfect(cli, toy_plugins, tmp_path):
     assert results_path.is_file()
     assert results_path == run_dir.resolve() / "results.json"
     results = json.loads(results_path.read_text())
-    assert results["metrics"] == {"accuracy": 1.0, "correct": 18, "valid": 18}
+    assert {k: results["metrics"][k] for k in ("accuracy", "correct", "valid", "f1", "no_match_rate")} == {
+        "accuracy": 1.0, "correct": 18, "valid": 18, "f1": 1.0, "no_match_rate": None}
     assert results["choices"]["matcher"] == "ground_truth"
     assert len(read_jsonl(run_dir / "problems.jsonl")) == 6
     assert yaml.safe_load((run_dir / "config.yaml").read_text())["matcher"] == {"_name_": "ground_truth", "by": "auto"}

@@ -37,7 +37,12 @@ def test_run_directory_holds_what_design_promises(cli, toy_plugins, tmp_path):
         "dataset=toy", "matcher=ground_truth", "n_way=3", "n_problems=7"]
 
     results = json.loads((run_dir / "results.json").read_text())
-    assert results["metrics"] == {"accuracy": 1.0, "correct": 21, "valid": 21}
+    assert results["metrics"] == {"accuracy": 1.0, "correct": 21, "valid": 21,
+                                  # Balanced and fully matched: the open-world figures agree with it.
+                                  "targets": 21, "partnered": 21, "unpartnered": 0, "pairs_predicted": 21,
+                                  "pairs_correct": 21, "left_unmatched": 0, "correct_match_rate": 1.0,
+                                  "no_match_rate": None, "precision": 1.0, "recall": 1.0, "f1": 1.0,
+                                  "open_accuracy": 1.0}
     assert results["n_problems"] == 7 and results["seed"] == 0
     assert results["weights"] == "none"
     assert results["provenance"]["versions"]["objm"]

@@ -170,3 +170,48 @@ def test_assigner_plugins_delegate():
     assert ArgmaxAssigner(threshold=7.5).assign(S3).tolist() == [0, -1, -1]
     # threshold 6.5 also allows (1,0)=7: two pairs (0→1, 1→0 = 15) beat one (0→0 = 9).
     assert HungarianAssigner(threshold=6.5).assign(S3).tolist() == [1, 0, -1]
+
+
+# --- assigner.objective=margin (a threshold as the value of leaving a target unmatched) ---
+
+def test_margin_objective_leaves_a_target_unmatched_rather_than_rerouting():
+    from objm.method.assignment import hungarian_assignment
+
+    s = np.array([[0.9, 0.55], [0.6, 0.1]])
+    # pairs: two allowed pairs beat one, so target 0 is re-routed to its worse source 1 (total 1.15).
+    assert hungarian_assignment(s, threshold=0.5).tolist() == [1, 0]
+    # margin: {(0,0)} is worth 0.9-0.5 = 0.40 against (0.55-0.5)+(0.6-0.5) = 0.15 for both.
+    assert hungarian_assignment(s, threshold=0.5, objective="margin").tolist() == [0, -1]
+
+
+def test_margin_objective_equals_brute_force_and_plain_hungarian_without_threshold():
+    import itertools
+
+    from objm.method.assignment import hungarian_assignment
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n_t, n_s = rng.integers(1, 5, size=2)
+        s = rng.random((n_t, n_s))
+        t = float(rng.random())
+        got = hungarian_assignment(s, threshold=t, objective="margin")
+        value = sum(s[i, j] - t for i, j in enumerate(got) if j >= 0)
+        assert all(s[i, j] >= t for i, j in enumerate(got) if j >= 0)
+        assert len({j for j in got if j >= 0}) == sum(1 for j in got if j >= 0)
+        # brute force: every partial injective map target -> source over allowed pairs
+        best = 0.0
+        options = [[-1] + [j for j in range(n_s) if s[i, j] >= t] for i in range(n_t)]
+        for combo in itertools.product(*options):
+            used = [j for j in combo if j >= 0]
+            if len(used) == len(set(used)):
+                best = max(best, sum(s[i, j] - t for i, j in enumerate(combo) if j >= 0))
+        assert value == pytest.approx(best)
+        assert hungarian_assignment(s, objective="margin").tolist() == hungarian_assignment(s).tolist()
+
+
+def test_unknown_objective_is_a_one_line_error():
+    from objm.errors import ConfigError
+    from objm.method.assignment import hungarian_assignment
+
+    with pytest.raises(ConfigError, match="unknown assigner objective 'most'.*pairs, margin"):
+        hungarian_assignment(np.eye(2), threshold=0.5, objective="most")

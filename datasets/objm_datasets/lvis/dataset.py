@@ -15,7 +15,14 @@ Problem ``i`` samples ``n_way`` distinct labels; for each label it draws two dif
 instances — so, by the first-instance rule, from two different images — one for the
 source, one for the target. The source list is shuffled. Everything is drawn from an RNG
 seeded with (seed, i, n_way, the index's content), so problem ``i`` is the same whatever
-was built before it: runs resume and shard. Crops are cut with
+was built before it: runs resume and shard.
+
+``distractors`` and ``missing`` unbalance the problems (default 0 and 0: the paper's
+one-to-one problems, drawn exactly as before): ``distractors=k`` adds k source crops of
+usable classes the problem does not use; ``missing=k`` drops the source crops of k of its
+labels, so those targets have no partner. Each may be ``[low, high]``, drawn per problem
+from a generator of its own; ``meta`` then records the counts and the crop keys
+(``distractor_objects``, ``missing_objects``: the targets left without a partner). Crops are cut with
 :func:`objm.method.cropping.crop_from_mask` from masks decoded with pycocotools; their keys are
 ``lvis:ann/<annotation id>``. ``problem.meta`` records each crop's COCO image id.
 """
@@ -27,9 +34,9 @@ import logging
 import os
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -38,6 +45,7 @@ from objm.errors import ConfigError, DataError
 from objm.io.images import ImageFileError, read_image
 from objm.paths import cache_dir
 from objm.types import Crop, MatchingProblem, ProblemFailure
+from objm_datasets._unbalanced import count_range, draw_count, unbalanced_meta
 from objm_datasets.lvis.classes import SPLITS, default_classes, read_class_list
 from objm_datasets.lvis.index import index_paths, load_or_build_index
 
@@ -57,11 +65,15 @@ class LvisPlan:
         labels: the ``n_way`` labels, in target order.
         source: index rows of the source crops (shuffled order).
         target: index rows of the target crops (``labels`` order).
+        distractors: index rows of the source-only crops (also in ``source``); empty by default.
+        missing: index rows of the targets whose partner was left out of ``source``.
     """
 
     labels: list[str]
     source: list[int]
     target: list[int]
+    distractors: list[int] = field(default_factory=list)
+    missing: list[int] = field(default_factory=list)
 
 
 class _ImageError(DataError):
@@ -88,13 +100,18 @@ class LvisDataset:
         crop_cache: keep crops in ``cache_dir("lvis", "crops")`` so each is cut once.
         show_progress: progress bar while the index is built.
         device: ignored (accepted because pipelines pass it).
+        square: pad each crop box to a square.
+        distractors: source-only crops per problem, of classes it does not use: an integer or
+            ``[low, high]`` drawn per problem (0: none, the paper's).
+        missing: labels per problem whose source crop is left out, likewise.
     """
 
     def __init__(self, root: str | os.PathLike | None = None, split: str = "train",
                  annotations: str | os.PathLike | None = None, classes: Any = None, min_area: float = 1024,
                  n_way: int = 8, n_problems: int = 200, padding: float = 0.1, background: Any = "keep",
                  index_dir: str | os.PathLike | None = None, crop_cache: bool = True, show_progress: bool = True,
-                 device: str | None = None, square: bool = False) -> None:
+                 device: str | None = None, square: bool = False, distractors: int | Sequence[int] = 0,
+                 missing: int | Sequence[int] = 0) -> None:
         if split not in SPLITS:
             raise ConfigError(f"split={split!r} is not valid for dataset 'lvis'; use one of: {', '.join(SPLITS)}")
         for name, value, low in (("n_way", n_way, 1), ("n_problems", n_problems, 0)):
@@ -103,6 +120,11 @@ class LvisDataset:
         if isinstance(min_area, bool) or not isinstance(min_area, (int, float)) or min_area < 0:
             raise ConfigError(f"min_area={min_area!r} must be a number of pixels >= 0, e.g. 1024 (32²)")
         check_crop_options(padding=padding, background=background, square=square)  # min_area filters annotations
+        self.distractors = count_range("distractors", distractors, dataset="lvis")
+        self.missing = count_range("missing", missing, dataset="lvis")
+        if self.missing[1] > n_way:
+            raise ConfigError(f"missing={self.missing[1]} but a problem has only n_way={n_way} targets; "
+                              f"use missing <= {n_way}")
         self.square = bool(square)
         self.split, self.n_way, self.n_problems = split, n_way, n_problems
         self.min_area, self.padding = min_area, float(padding)
@@ -123,6 +145,10 @@ class LvisDataset:
         if n_way > len(self._usable):
             raise ConfigError(f"n_way={n_way} but only {len(self._usable)} of the {len(idx.classes)} LVIS classes "
                               f"have two or more instances in {self.annotations}; use n_way<={len(self._usable)}")
+        if n_way + self.distractors[1] > len(self._usable):
+            raise ConfigError(f"n_way={n_way} with distractors up to {self.distractors[1]} needs "
+                              f"{n_way + self.distractors[1]} usable LVIS classes, {self.annotations} has "
+                              f"{len(self._usable)}; use n_way + distractors <= {len(self._usable)}")
         content = "|".join([*idx.classes, str(float(min_area)), *(str(len(r)) for r in idx.by_class)])
         self._fingerprint = int(hashlib.sha256(content.encode()).hexdigest()[:15], 16)
         # Crops depend on the annotation file (which path, which version), the rules and the crop options.
@@ -204,8 +230,22 @@ class LvisDataset:
             source.append(int(rows[a]))
             target.append(int(rows[b]))
         order = rng.permutation(self.n_way)
-        return LvisPlan(labels=[self.index.classes[int(k)] for k in chosen],
-                        source=[source[int(j)] for j in order], target=target)
+        labels = [self.index.classes[int(k)] for k in chosen]
+        if self.distractors == (0, 0) and self.missing == (0, 0):
+            return LvisPlan(labels=labels, source=[source[int(j)] for j in order], target=target)
+        # Unbalanced: a generator of its own, so the balanced draws above are those of the default.
+        rng = np.random.default_rng([PROBLEM_VERSION, int(seed) & 0xFFFFFFFFFFFFFFFF, int(index), self.n_way,
+                                     self._fingerprint, 1])
+        n_distractors, n_missing = draw_count(rng, self.distractors), draw_count(rng, self.missing)
+        unused = np.setdiff1d(self._usable, chosen)
+        distractors = []
+        for k in (rng.choice(unused, size=n_distractors, replace=False) if n_distractors else []):
+            rows = self.index.by_class[int(k)]
+            distractors.append(int(rows[int(rng.integers(len(rows)))]))
+        gone = set(int(j) for j in rng.choice(self.n_way, size=n_missing, replace=False)) if n_missing else set()
+        kept = [source[j] for j in range(self.n_way) if j not in gone] + distractors
+        return LvisPlan(labels=labels, source=[kept[int(j)] for j in rng.permutation(len(kept))], target=target,
+                        distractors=distractors, missing=[target[j] for j in sorted(gone)])
 
     def problem(self, index: int, seed: int) -> MatchingProblem:
         """Problem ``index`` alone (random access: for sharding and resuming).
@@ -222,7 +262,10 @@ class LvisDataset:
             labels=self.classes,
             match_by="label",
             meta={"source_images": [int(image_of[r]) for r in plan.source],
-                  "target_images": [int(image_of[r]) for r in plan.target]},
+                  "target_images": [int(image_of[r]) for r in plan.target],
+                  **(unbalanced_meta([self.crop_key(self.index.ann_id[r]) for r in plan.distractors],
+                                     [self.crop_key(self.index.ann_id[r]) for r in plan.missing])
+                     if self.distractors != (0, 0) or self.missing != (0, 0) else {})},
         )
 
     def problems(self, seed: int, *, skip: Iterable[str] | None = None) -> Iterator[MatchingProblem | ProblemFailure]:
@@ -316,7 +359,7 @@ class LvisDataset:
         h, w = (int(v) for v in self.index.image_hw[img])
         if bgr.shape[:2] != (h, w):
             raise _ImageError(f"image {path} is {bgr.shape[1]}x{bgr.shape[0]} but the annotations say {w}x{h}", path)
-        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # the same pixels as bgr[:, :, ::-1], ~30x faster than copying that view
         self.images_read += 1
         self._images[img] = rgb
         if len(self._images) > 8:  # the crops of one problem rarely share an image; keep a few

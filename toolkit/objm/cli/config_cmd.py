@@ -9,7 +9,7 @@ import typer
 app = typer.Typer(help="Inspect configuration: the composed config and every group's options.",
                   no_args_is_help=True)
 
-COMMANDS = ("run", "classify", "rearrange", "prompts_tune")
+COMMANDS = ("run", "classify", "rearrange", "prompts_tune", "calibrate")
 
 
 @app.command("show", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})

@@ -38,9 +38,31 @@ def _fmt_acc(metrics: dict[str, Any]) -> str:
     return f"{100 * acc:.1f}%  ({metrics['correct']}/{metrics['valid']})"
 
 
+def _open_world(metrics: dict[str, Any]) -> bool:
+    """Whether the open-world figures say more than the accuracy: some target had no partner, or
+    was left unmatched (on balanced, fully matched problems F1 equals the accuracy)."""
+    return bool(metrics.get("unpartnered")) or (
+        isinstance(metrics.get("pairs_predicted"), int) and metrics.get("pairs_predicted") != metrics.get("targets"))
+
+
+def _fmt_rate(metrics: dict[str, Any], key: str, num: str | None = None, den: str | None = None) -> str:
+    value = metrics.get(key)
+    if value is None:
+        return "n/a"
+    counts = f"  ({metrics[num]}/{metrics[den]})" if num and den and num in metrics and den in metrics else ""
+    return f"{100 * value:.1f}%{counts}"
+
+
 def _fmt_way(results: dict[str, Any]) -> str:
-    """The sources per problem the run really had: ``8``, or ``3–6`` for datasets whose
-    problems bring their own sizes (apc, folder); the ``n_way`` knob for older results."""
+    """The objects per problem the run really had: ``8``, or ``3–6 (mean 4.2)`` for datasets whose
+    problems bring their own sizes (apc, folder); older results: their sources, else ``n_way``."""
+    objects = results.get("objects_per_problem")
+    if isinstance(objects, dict) and {"min", "max", "mean"} <= set(objects):
+        lo, hi = objects["min"], objects["max"]
+        held = str(lo) if lo == hi else f"{lo}–{hi} (mean {objects['mean']:.1f})"
+        way = results.get("n_way")
+        # A configured n_way with distractors/missing objects: the n-way, and what the current scene held.
+        return held if way is None or held == str(way) else f"{way} (current scene: {held})"
     span = results.get("sources_per_problem")
     if not span:
         return str(results.get("n_way"))
@@ -55,7 +77,11 @@ def print_results(results: dict[str, Any]) -> None:
     from objm.console import emit_table, note
 
     table = Table(title="objm run", show_header=True, header_style="bold")
-    for col in ("matcher", "dataset", "setting", "n_way", "problems", "accuracy"):
+    metrics = results["metrics"]
+    # Unbalanced problems (distractors, missing objects) or unmatched targets: the open-world figures too.
+    wide = _open_world(metrics)
+    for col in ("matcher", "dataset", "setting", "n_way", "problems", "accuracy",
+                *(("no-match", "precision", "recall", "F1") if wide else ())):
         table.add_column(col, overflow="fold")  # folded in a narrow terminal, never cut
     choices = results.get("choices", {})
     table.add_row(
@@ -64,7 +90,10 @@ def print_results(results: dict[str, Any]) -> None:
         str(results.get("setting") or "-"),
         _fmt_way(results),
         str(results.get("n_problems")),
-        _fmt_acc(results["metrics"]),
+        _fmt_acc(metrics),
+        *((_fmt_rate(metrics, "no_match_rate", "left_unmatched", "unpartnered"),
+           _fmt_rate(metrics, "precision", "pairs_correct", "pairs_predicted"),
+           _fmt_rate(metrics, "recall", "pairs_correct", "partnered"), _fmt_rate(metrics, "f1")) if wide else ()),
     )
     emit_table(table)
     if results.get("weights") == "random":

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from objm.method.match import Match, match
+from objm.method.metrics import OpenWorldCounts, open_world_counts
 from objm.protocols import BatchingMatcher, PreparingMatcher
 from objm.runs.timer import StageTimer
 from objm.types import Crop, MatchingProblem, ProblemFailure
@@ -29,8 +30,15 @@ log = logging.getLogger("objm.run")
 
 def problem_record(problem: MatchingProblem, assignment: np.ndarray, correct: int, valid: int,
                    per_target: list[bool | None], source_assignment: list[int] | None = None,
-                   per_source: list[bool | None] | None = None) -> dict[str, Any]:
-    """One ``problems.jsonl`` line (with ``source_assignment``/``source_correct`` when scored per source)."""
+                   per_source: list[bool | None] | None = None,
+                   open_world: OpenWorldCounts | None = None) -> dict[str, Any]:
+    """One ``problems.jsonl`` line (with ``source_assignment``/``source_correct`` when scored per source).
+
+    It carries the open-world counts of the per-target assignment (``partnered``,
+    ``pairs_predicted``, ``pairs_correct``, ``left_unmatched``: :mod:`objm.method.metrics`),
+    computed from ``per_target`` and ``assignment`` when ``open_world`` is not given.
+    """
+    counts = open_world if open_world is not None else open_world_counts(per_target, assignment)
     return {
         "id": problem.id,
         "source": [c.key for c in problem.source],
@@ -44,6 +52,7 @@ def problem_record(problem: MatchingProblem, assignment: np.ndarray, correct: in
         "target_correct": per_target,
         "correct": int(correct),
         "valid": int(valid),
+        **counts.record_fields(),
         **({"source_assignment": source_assignment, "source_correct": per_source}
            if source_assignment is not None else {}),
         **({"meta": problem.meta} if problem.meta else {}),
@@ -144,7 +153,7 @@ class ChunkScorer:
             score = m.score
             self.plots.offer(problem, m.similarity, m.assignment, score.per_target)
             record = problem_record(problem, m.assignment, score.correct, score.valid, score.per_target,
-                                    score.source_assignment, score.per_source)
+                                    score.source_assignment, score.per_source, score.open_world)
             plog.add(record)
             self.records[problem.id] = record
             self.new += 1

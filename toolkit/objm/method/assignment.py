@@ -12,6 +12,26 @@ when that target is left unmatched.
 An optional ``threshold`` forbids every entry below it: such a pair is never
 matched, and a target whose allowed entries are all taken (or absent) gets ``-1``.
 
+Raw similarity scales differ by matcher and model (cosines of colour histograms near 1,
+CLIP-SemFeat's ``C_t C_sᵀ`` about 0.001–0.01), so a fixed threshold means nothing across
+them. :func:`normalise_similarity` rescales one problem's ``S`` first (``assigner.normalise``):
+
+- ``none`` (default, the paper's): ``S`` as the matcher gave it;
+- ``zscore``: ``Z = (S - mean(S)) / std(S)`` over all the problem's entries (population
+  standard deviation; a constant ``S`` gives ``Z = 0``): the threshold is then in standard
+  deviations above the problem's mean score. An increasing affine map, so without a
+  threshold every assigner's answer is unchanged;
+- ``softmax``: the dual softmax of those z-scores at temperature ``T``
+  (``assigner.temperature``): ``P[i, j] = exp(Z[i, j]/T) / Σ_k exp(Z[i, k]/T)`` (a softmax
+  along target ``i``'s row, over the sources) ``× exp(Z[i, j]/T) / Σ_k exp(Z[k, j]/T)`` (along
+  source ``j``'s column, over the targets). ``P`` lies in (0, 1] and is near 1 only where
+  target and source are each other's clear best; unchanged by adding a constant to ``S``
+  or multiplying it by a positive one. The assigner then works on ``P`` (a Hungarian
+  assignment may differ from the one on ``S``).
+
+``objm calibrate`` fits the normalisation, the temperature and the threshold for a matcher
+(:mod:`objm.method.calibration`).
+
 Reading ``S`` by columns instead (:func:`argmax_by_source`): each *source* takes its most
 similar target, so one target may be matched to many sources (the paper's Fig. 5). Its
 result is ``(n_source,)``; :func:`targets_from_sources` projects it onto the targets for
@@ -41,9 +61,13 @@ from scipy.optimize import linear_sum_assignment
 from objm.errors import ConfigError, DataError
 from objm.protocols import SelfAssigningMatcher, SourceAssigner
 
-__all__ = ["argmax_assignment", "argmax_by_source", "targets_from_sources", "hungarian_assignment",
+__all__ = ["OBJECTIVES", "check_objective", "argmax_assignment", "argmax_by_source", "targets_from_sources", "hungarian_assignment",
            "check_similarity", "check_threshold", "SelfAssigningMatcher", "SourceAssigner", "assign_problem",
-           "DIRECTIONS"]
+           "DIRECTIONS", "NORMALISATIONS", "check_normalisation", "normalise_similarity", "zscore_similarity",
+           "dual_softmax"]
+
+#: Per-problem score normalisations (``assigner.normalise``), the paper's (none) first.
+NORMALISATIONS = ("none", "zscore", "softmax")
 
 #: Directions an argmax reads ``S`` in: ``target`` (per row: each target takes a source) or
 #: ``source`` (per column: each source takes a target; the paper's Fig. 5).
@@ -146,6 +170,90 @@ def check_threshold(threshold: float | None) -> float | None:
     return float(threshold)
 
 
+def check_normalisation(normalise: str, temperature: float) -> tuple[str, float]:
+    """Validate ``assigner.normalise`` and ``assigner.temperature``.
+
+    Returns:
+        ``(normalise, temperature)`` (the temperature as a float).
+
+    Raises:
+        ConfigError: an unknown normalisation, or a temperature that is not a finite number > 0.
+    """
+    if normalise not in NORMALISATIONS:
+        raise ConfigError(f"assigner.normalise must be one of {', '.join(NORMALISATIONS)}, got {normalise!r}",
+                          hint="e.g. assigner.normalise=softmax assigner.temperature=0.5")
+    if isinstance(temperature, bool) or not isinstance(temperature, numbers.Real) \
+            or not math.isfinite(temperature) or temperature <= 0:
+        raise ConfigError(f"assigner.temperature must be a finite number > 0, got {temperature!r}",
+                          hint="e.g. assigner.temperature=0.5")
+    return normalise, float(temperature)
+
+
+def zscore_similarity(similarity: np.ndarray) -> np.ndarray:
+    """``(S - mean(S)) / std(S)`` over all entries (population std); zeros where ``S`` is constant or empty.
+
+    Raises:
+        DataError: on an invalid similarity matrix.
+    """
+    s = check_similarity(similarity)
+    if s.size == 0:
+        return s.copy()
+    std = float(s.std())
+    centred = s - float(s.mean())
+    # A spread at rounding level of the values is no spread: a constant S stays all zeros.
+    if std <= 1e-12 * max(1.0, float(np.abs(s).max())):
+        return np.zeros_like(s)
+    return centred / std
+
+
+def dual_softmax(similarity: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """The dual softmax of ``S``'s z-scores at ``temperature`` (the module docstring's ``P``).
+
+    Args:
+        similarity: ``(n_target, n_source)`` scores.
+        temperature: ``T`` > 0; smaller is sharper.
+
+    Returns:
+        float64 ``(n_target, n_source)`` in (0, 1].
+
+    Raises:
+        DataError: on an invalid similarity matrix.
+        ConfigError: on an invalid temperature.
+    """
+    _, t = check_normalisation("softmax", temperature)
+    z = zscore_similarity(similarity) / t
+    if z.size == 0:
+        return z
+    rows = np.exp(z - z.max(axis=1, keepdims=True))
+    rows /= rows.sum(axis=1, keepdims=True)
+    cols = np.exp(z - z.max(axis=0, keepdims=True))
+    cols /= cols.sum(axis=0, keepdims=True)
+    return rows * cols
+
+
+def normalise_similarity(similarity: np.ndarray, normalise: str = "none", temperature: float = 1.0) -> np.ndarray:
+    """One problem's ``S`` normalised as ``assigner.normalise`` says (the module docstring).
+
+    Args:
+        similarity: ``(n_target, n_source)`` scores.
+        normalise: ``none``, ``zscore`` or ``softmax``.
+        temperature: the softmax's ``T`` (unused otherwise).
+
+    Returns:
+        float64 ``(n_target, n_source)``.
+
+    Raises:
+        DataError: on an invalid similarity matrix.
+        ConfigError: on an unknown normalisation or an invalid temperature.
+    """
+    normalise, temperature = check_normalisation(normalise, temperature)
+    if normalise == "zscore":
+        return zscore_similarity(similarity)
+    if normalise == "softmax":
+        return dual_softmax(similarity, temperature)
+    return check_similarity(similarity)
+
+
 def argmax_assignment(similarity: np.ndarray, threshold: float | None = None) -> np.ndarray:
     """Each target takes its most similar source (not one-to-one).
 
@@ -219,7 +327,20 @@ def targets_from_sources(similarity: np.ndarray, by_source: np.ndarray) -> np.nd
     return out
 
 
-def hungarian_assignment(similarity: np.ndarray, threshold: float | None = None) -> np.ndarray:
+#: How the Hungarian assigner treats a threshold (``assigner.objective``).
+OBJECTIVES = ("pairs", "margin")
+
+
+def check_objective(objective: str) -> str:
+    """Validate ``assigner.objective`` (one of :data:`OBJECTIVES`)."""
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"unknown assigner objective {objective!r}",
+                          hint=f"choose one of {', '.join(OBJECTIVES)} (e.g. assigner.objective=margin)")
+    return objective
+
+
+def hungarian_assignment(similarity: np.ndarray, threshold: float | None = None,
+                         objective: str = "pairs") -> np.ndarray:
     """One-to-one assignment maximising the total similarity (Hungarian method).
 
     With ``n_target > n_source`` the extra targets get ``-1``; with
@@ -233,22 +354,48 @@ def hungarian_assignment(similarity: np.ndarray, threshold: float | None = None)
     optimum may have paired a target with a forbidden source while an allowed
     one stayed free.)
 
+    ``objective="margin"`` reads the threshold as the value of leaving a target unmatched
+    instead: the matching maximises ``Σ (S[i, j] - threshold)`` over the chosen pairs, so a
+    pair is taken only where it is worth more than the threshold *and* taking it does not
+    cost the other pairs more than it gains (it never re-routes a target to a worse source
+    just to fit one more pair in). Without a threshold both objectives are the plain
+    Hungarian optimum.
+
     Args:
         similarity: ``(n_target, n_source)`` scores.
         threshold: if given, pairs scoring below it are never matched.
+        objective: ``pairs`` (default: the most allowed pairs, then the highest total) or
+            ``margin`` (the highest total margin over the threshold).
 
     Returns:
         int64 ``(n_target,)``: source index per target, ``-1`` = unmatched.
 
     Raises:
         DataError: on an invalid similarity matrix.
-        ConfigError: on an invalid threshold.
+        ConfigError: on an invalid threshold or objective.
     """
     s = check_similarity(similarity)
     threshold = check_threshold(threshold)
+    objective = check_objective(objective)
     n_target, n_source = s.shape
     out = np.full(n_target, -1, dtype=np.int64)
     if n_target == 0 or n_source == 0:
+        return out
+    if threshold is not None and objective == "margin":
+        # Each target may instead take its own "unmatched" column, worth 0; a real pair is
+        # worth its margin S - t and only allowed when positive-or-zero (S >= t).
+        margin = s - threshold
+        allowed = margin >= 0
+        if not allowed.any():
+            return out
+        big = float(np.abs(margin[allowed]).sum()) + 1.0
+        real = np.where(allowed, margin, -big)
+        alone = np.full((n_target, n_target), -big)
+        np.fill_diagonal(alone, 0.0)
+        rows, cols = linear_sum_assignment(np.hstack([real, alone]), maximize=True)
+        keep = cols < n_source
+        keep &= allowed[rows, np.minimum(cols, n_source - 1)]
+        out[rows[keep]] = cols[keep]
         return out
     if threshold is None:
         rows, cols = linear_sum_assignment(s, maximize=True)

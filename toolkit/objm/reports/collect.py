@@ -31,6 +31,18 @@ RESULTS, CONFIG = "results.json", "config.yaml"
 #: Top-level config keys that do not make two runs different benchmarks.
 IGNORED_KEYS = ("shard", "plots", "plot_problems", "plot_problem")
 _RERUN = "rerun the same command (same hydra.run.dir, or hydra.sweep.dir for a sweep)"
+#: Which command's log a run directory holds, when its results.json cannot say.
+_LOG_COMMANDS = (("problems.jsonl", "run"), ("predictions.jsonl", "classify"), ("episodes.jsonl", "rearrange"))
+
+
+def _rerun(path: Path, results: Any = None) -> str:
+    """How to finish or recompute ``path``: its real resume command where its records give one."""
+    from objm.reports.resume_hint import hydra_command, resume_command
+
+    command = results.get("command") if isinstance(results, dict) else None
+    command = command or next((c for log, c in _LOG_COMMANDS if (path / log).is_file()), None) or hydra_command(path)
+    line, _ = resume_command(path, command)
+    return f"run {line}" if line else _RERUN
 
 
 @dataclass
@@ -168,16 +180,17 @@ def load_run(path: Path) -> RunEntry | Skipped:
 
     file = path / RESULTS
     if not file.is_file():
-        return Skipped(path, f"no {RESULTS} (unfinished or killed): {_RERUN} to resume it")
+        return Skipped(path, f"no {RESULTS} (unfinished or killed): {_rerun(path)} to resume it")
     try:
         results = json.loads(file.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        return Skipped(path, f"{RESULTS} is truncated or not JSON ({exc}): {_RERUN} to recompute it from problems.jsonl")
+        return Skipped(path, f"{RESULTS} is truncated or not JSON ({exc}): {_rerun(path)} to recompute it from "
+                                 "problems.jsonl")
     if not isinstance(results, dict):
-        return Skipped(path, f"{RESULTS} is not a JSON object: {_RERUN} to recompute it")
+        return Skipped(path, f"{RESULTS} is not a JSON object: {_rerun(path)} to recompute it")
     problem = _bad_metrics(results)
     if problem:
-        return Skipped(path, f"{RESULTS} {problem}: {_RERUN} to recompute it")
+        return Skipped(path, f"{RESULTS} {problem}: {_rerun(path, results)} to recompute it")
     try:
         shard = parse_shard(results.get("shard"))
     except ConfigError as exc:
@@ -188,7 +201,7 @@ def load_run(path: Path) -> RunEntry | Skipped:
             loaded = load_yaml(path / CONFIG)
             config = loaded if isinstance(loaded, dict) else None
         except DuplicateKeyError as exc:  # an edited config: which value ran is unknown
-            return Skipped(path, f"{exc.message}: {_RERUN} to rewrite it")
+            return Skipped(path, f"{exc.message}: {_rerun(path, results)} to rewrite it")
         except DataError:
             config = None
     return RunEntry(path=path, results=results, config=config, shard=shard)
@@ -228,6 +241,17 @@ def _merge_metrics(entries: list[RunEntry]) -> tuple[dict[str, Any], list[str]]:
         # Exactly as the pipeline computes it, so shards reproduce the unsharded value bit for bit.
         merged["accuracy"] = merged["correct"] / merged["valid"] if merged["valid"] else None
         approximate = [k for k in approximate if k != "accuracy"]
+    from objm.errors import DataError
+    from objm.method.metrics import OPEN_WORLD_COUNTS, OpenWorldCounts, open_world_metrics
+
+    if all(isinstance(merged.get(k), int) for k in OPEN_WORLD_COUNTS):  # the open-world rates, exactly too
+        try:
+            exact = open_world_metrics(OpenWorldCounts(**{k: merged[k] for k in OPEN_WORLD_COUNTS
+                                                          if k != "unpartnered"}))
+        except DataError:
+            exact = {}  # counts that cannot be: the weighted means stay, flagged approximate
+        merged.update(exact)
+        approximate = [k for k in approximate if k not in exact]
     return merged, approximate
 
 

@@ -251,6 +251,8 @@ class RunDir:
                 or sum(int(r["valid"]) for r in records.values()) != metrics["valid"]):
             log.warning("%s does not match %s; recomputing it", self.results_path, self.problems_path)
             return None
+        if results.get("command", "run") == "run" and _open_world_differs(metrics, records.values()):
+            return None  # open-world figures absent (an older objm) or edited: recomputed from the records
         return results
 
     def read_results(self) -> dict[str, Any] | None:
@@ -272,6 +274,18 @@ def _read_config(path: Path) -> dict[str, Any] | None:
     except DataError:
         return None
     return old if isinstance(old, dict) else None
+
+
+def _open_world_differs(metrics: dict[str, Any], records: Iterable[dict[str, Any]]) -> bool:
+    """True if ``metrics`` lack the open-world figures the verified records give, or state others."""
+    from objm.method.metrics import open_world_metrics
+    from objm.runs.resume import summed_open_world
+
+    try:
+        expected = open_world_metrics(summed_open_world(records))
+    except DataError:
+        return True
+    return any(k not in metrics or metrics[k] != v for k, v in expected.items())
 
 
 def _metrics_add_up(metrics: dict[str, Any]) -> bool:
