@@ -135,7 +135,7 @@ def test_classify_needs_a_semantic_matcher(cli, toy_plugins, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_prompt_sweep_then_report_puts_table_ii_beside_each_row(cli, toy_plugins, tiny_clip, tmp_path):
+def test_a_prompt_sweep_then_report_tabulates_each_prompt_set_without_table_ii_off_apc(cli, toy_plugins, tiny_clip, tmp_path):
     sweep = tmp_path / "sweep"
     code, out, err = cli("classify", "-m", "prompts=template,ensemble", "dataset=toy", "n_problems=1", *TINY,
                          "plots=false", f"hydra.sweep.dir={sweep}")
@@ -144,9 +144,11 @@ def test_a_prompt_sweep_then_report_puts_table_ii_beside_each_row(cli, toy_plugi
     code, out, err = cli("report", str(sweep), "--out", str(tmp_path / "rep"))
     assert code == 0, err
     cells = {(c["row"], c["column"]): c for c in json.loads((tmp_path / "rep" / "report.json").read_text())["cells"]}
-    assert cells[("template", "classify toy top1")]["paper_percent"] == 30.7
-    assert cells[("ensemble", "classify toy top1")]["paper_percent"] == 35.0
-    assert cells[("ensemble", "classify toy top5")]["paper_percent"] == 61.5
+    # Table II is zero-shot classification of APC crops: toy crops get no paper figure beside them
+    # (like with like); on APC the same rows get Table II's (tests/unit/test_report_sort.py).
+    assert cells[("template", "classify toy top1")]["paper_percent"] is None
+    assert cells[("ensemble", "classify toy top1")]["paper_percent"] is None
+    assert cells[("ensemble", "classify toy top5")]["value"] is not None
     # The random-guess baseline is not reported as a result column.
     assert not any(column.endswith(("random_top1", "random_top5")) for _, column in cells)
     assert (tmp_path / "rep" / "confusion_ensemble_classify_toy.png").exists()

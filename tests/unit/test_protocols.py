@@ -27,7 +27,7 @@ ALL = [getattr(P, name) for name in P.__all__ if isinstance(getattr(P, name), ty
     + [SelfAssigningMatcher, SourceAssigner]
 
 _VISUAL = {P.Matcher, P.PreparingMatcher, P.BatchingMatcher, P.ReportsStats, P.ModelBacked, P.ModelBackedClass}
-_SEMANTIC = _VISUAL | {P.SemanticMatcher, P.PromptedMatcher}
+_SEMANTIC = _VISUAL | {P.SemanticMatcher, P.PromptedMatcher, P.VocabularyMatcher}
 _TORCH_EXTRACTOR = {P.Extractor, P.ModelBacked, P.ModelBackedClass, P.SignedExtractor, P.NamedModel,
                     P.TimedModelLoad}
 _DESCRIBED = {P.PromptSet, P.DescribedPromptSet}
@@ -62,6 +62,7 @@ EXPECTED: dict[tuple[str, str], tuple[set[type], bool]] = {
     ("matcher", "clip_visual"): (_VISUAL, False),
     ("matcher", "clip_semfeat"): (_SEMANTIC, False),
     ("matcher", "clip_discrete"): (_SEMANTIC | {SelfAssigningMatcher}, False),
+    ("matcher", "fused"): ({P.Matcher, P.PreparingMatcher, P.BatchingMatcher, P.ReportsStats, P.ModelBacked}, False),
     ("assigner", "argmax"): ({P.Assigner, SourceAssigner}, True),
     ("assigner", "hungarian"): ({P.Assigner}, True),
     ("segmenter", "sim_ground_truth"): (_MASKS, True),

@@ -10,7 +10,7 @@ instead of probing attributes. The kind protocols they refine (:class:`~objm.pro
 - segmenters: :class:`MaskSegmenter`, :class:`MaskCroppingSegmenter`;
 - extractors: :class:`SignedExtractor`, :class:`NamedModel`, :class:`TimedModelLoad`;
 - matchers: :class:`PreparingMatcher`, :class:`BatchingMatcher`, :class:`SemanticMatcher`,
-  :class:`PromptedMatcher`, :class:`SelfAssigningMatcher`;
+  :class:`PromptedMatcher`, :class:`SelfAssigningMatcher`, :class:`VocabularyMatcher`;
 - assigners: :class:`SourceAssigner`;
 - model-backed plugins: :class:`ModelBacked`, :class:`ModelBackedClass`; any plugin :class:`ReportsStats`.
 
@@ -20,7 +20,7 @@ This module imports nothing but the standard library at run time (no numpy, scip
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Any, Iterator, Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Protocol, Sequence, runtime_checkable
 
 if TYPE_CHECKING:  # annotations only
     import numpy as np
@@ -33,7 +33,7 @@ __all__ = [
     "MaskSegmenter", "MaskCroppingSegmenter",
     "SignedExtractor", "NamedModel", "TimedModelLoad",
     "PreparingMatcher", "BatchingMatcher", "SemanticMatcher", "PromptedMatcher", "SelfAssigningMatcher",
-    "SourceAssigner",
+    "VocabularyMatcher", "SourceAssigner",
     "ModelBacked", "ModelBackedClass", "ReportsStats",
 ]
 
@@ -218,6 +218,22 @@ class SelfAssigningMatcher(Protocol):
     def matcher_assignment(self, similarity: np.ndarray) -> np.ndarray | None:
         """The matcher's own assignment from its ``S``, or None (the assigner decides)."""
         ...
+
+
+@runtime_checkable
+class VocabularyMatcher(Protocol):
+    """Optional semantic-matcher capability: label directions from an open vocabulary, not the dataset.
+
+    ``open_vocabulary``: the :class:`objm.method.vocabulary.Vocabulary` its labels come from
+    (``labels=vocabulary`` or ``auto``), or None when they are the dataset's (``present``, ``all``);
+    ``vocabulary_labels(crops)``: the labels it would score those crops against (every vocabulary
+    name, or ``labels=auto``'s set pooled over those crops, read once, chunk by chunk; no ground
+    truth is read). ``objm classify`` classifies against them (open-vocabulary top-1/top-5).
+    """
+
+    @property
+    def open_vocabulary(self) -> Any: ...
+    def vocabulary_labels(self, crops: Iterable[Crop]) -> list[str]: ...
 
 
 # ---------------------------------------------------------------------------- assigners

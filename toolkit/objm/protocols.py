@@ -15,7 +15,8 @@ Kinds (:data:`KIND_PROTOCOLS`, keyed like :data:`objm.registry.KINDS`): :class:`
 Capabilities (defined in :mod:`objm.capabilities`, re-exported here): datasets
   :class:`SizedDataset`, :class:`IndexedDataset`, :class:`LabelledCropsDataset`, :class:`FetchableDataset`;
   matchers :class:`PreparingMatcher`, :class:`BatchingMatcher`, :class:`SemanticMatcher`,
-  :class:`PromptedMatcher`, :class:`SelfAssigningMatcher`; assigners :class:`SourceAssigner`; segmenters
+  :class:`PromptedMatcher`, :class:`SelfAssigningMatcher`, :class:`VocabularyMatcher`; assigners
+  :class:`SourceAssigner`; segmenters
   :class:`MaskSegmenter`, :class:`MaskCroppingSegmenter`; prompt sets :class:`DescribedPromptSet`
   (defined here: it refines :class:`PromptSet`); model-backed plugins :class:`ModelBacked`,
   :class:`ModelBackedClass`, :class:`SignedExtractor`, :class:`NamedModel`, :class:`TimedModelLoad`;
@@ -33,7 +34,8 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Protocol, Sequence, r
 from objm.capabilities import (BatchingMatcher, FetchableDataset, IndexedDataset, LabelledCropsDataset,
                                MaskCroppingSegmenter, MaskSegmenter, ModelBacked, ModelBackedClass, NamedModel,
                                PreparingMatcher, PromptedMatcher, ReportsStats, SelfAssigningMatcher,
-                               SemanticMatcher, SignedExtractor, SizedDataset, SourceAssigner, TimedModelLoad)
+                               SemanticMatcher, SignedExtractor, SizedDataset, SourceAssigner, TimedModelLoad,
+                               VocabularyMatcher)
 
 if TYPE_CHECKING:  # annotations only
     import numpy as np
@@ -46,7 +48,7 @@ __all__ = [
     "Extractor", "SemanticExtractor", "SignedExtractor", "NamedModel", "TimedModelLoad",
     "PromptSet", "DescribedPromptSet",
     "Matcher", "PreparingMatcher", "BatchingMatcher", "SemanticMatcher", "PromptedMatcher",
-    "SelfAssigningMatcher", "Assigner", "SourceAssigner", "RobotBackend",
+    "SelfAssigningMatcher", "VocabularyMatcher", "Assigner", "SourceAssigner", "RobotBackend",
     "ModelBacked", "ModelBackedClass", "ReportsStats",
     "KIND_PROTOCOLS", "accepts_keyword",
 ]

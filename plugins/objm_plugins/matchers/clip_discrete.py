@@ -1,7 +1,10 @@
 """CLIP-Discrete: classify each crop on its own (argmax label); the same label is a match.
 
 Each crop gets ``a(x) = argmax_y C[x, y]`` with ``C = v sᵀ`` as in CLIP-SemFeat (``labels:
-present`` for -N, the paper's Table III row, with its ``present`` choice; ``all`` for -K).
+present`` for -N, the paper's Table III row, with its ``present`` choice; ``all`` for -K; and,
+with no oracle, ``vocabulary``: each crop's argmax over the whole open vocabulary, i.e. zero-shot
+open-vocabulary classification, or ``auto``: over the problem's auto labels; see
+:mod:`objm_plugins.matchers.clip_semfeat`).
 
 ``rule: paper`` (default), the paper's "takes same-labelled crops as matched":
 
@@ -120,16 +123,20 @@ class ClipDiscreteMatcher(ClipSemFeatMatcher):
     """
 
     def __init__(self, model: str = "ViT-B-32", pretrained: str | None = "openai", labels: str = "present",
-                 present: str = "both", rule: str = "paper", prompts: dict[str, Any] | str | None = None,
+                 present: str = "both", vocabulary: str | None = None, auto_top: int = 16, auto_per_crop: int = 3,
+                 rule: str = "paper", prompts: dict[str, Any] | str | None = None,
                  normalise_semantic: bool = False, weights: str | None = None, allow_random_weights: bool = False,
                  device: str = "auto", batch_size: int = 64, num_workers: int | None = None,
-                 precision: str = "auto", background: str = "keep", cache: bool = True) -> None:
+                 precision: str = "auto", background: str = "keep", cache: bool = True,
+                 cache_dtype: str = "float32") -> None:
         self._check_rule(rule)
         self.rule = rule
-        super().__init__(model=model, pretrained=pretrained, labels=labels, present=present, prompts=prompts,
+        super().__init__(model=model, pretrained=pretrained, labels=labels, present=present, vocabulary=vocabulary,
+                         auto_top=auto_top, auto_per_crop=auto_per_crop, prompts=prompts,
                          normalise_semantic=normalise_semantic, weights=weights,
                          allow_random_weights=allow_random_weights, device=device, batch_size=batch_size,
-                         num_workers=num_workers, precision=precision, background=background, cache=cache)
+                         num_workers=num_workers, precision=precision, background=background, cache=cache,
+                         cache_dtype=cache_dtype)
 
     @staticmethod
     def _check_rule(rule: str) -> None:
@@ -138,13 +145,13 @@ class ClipDiscreteMatcher(ClipSemFeatMatcher):
                               f"decides from S), got {rule!r}", hint="e.g. matcher.rule=hungarian")
 
     def _setup(self, extractor: Any, labels: str, prompt_set: Any, normalise_semantic: bool, cache: bool,
-               present: str = "both", rule: str | None = None) -> None:
+               present: str = "both", rule: str | None = None, **vocabulary: Any) -> None:
         if rule is not None:  # from_extractor(..., rule=...)
             self._check_rule(rule)
             self.rule = rule
         elif not hasattr(self, "rule"):
             self.rule = "paper"
-        super()._setup(extractor, labels, prompt_set, normalise_semantic, cache, present)
+        super()._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, **vocabulary)
 
     def matcher_assignment(self, similarity: np.ndarray) -> np.ndarray | None:
         """The paper's rule (:func:`same_label_assignment`), or None with ``rule=hungarian``."""
@@ -168,7 +175,7 @@ class ClipDiscreteMatcher(ClipSemFeatMatcher):
         """
         if not target or not source:  # nothing to compare (e.g. every object below min_area)
             return np.zeros((len(target), len(source)), dtype=np.float32)
-        s = self.label_features(self._labels_counted(target, labels, source))
+        s = self._label_matrix(self._labels_counted(target, labels, source))
         return discrete_similarity(semantic_features(self.features(source), s),
                                    semantic_features(self.features(target), s))
 

@@ -20,10 +20,27 @@ the normalised mean of its prompts' embeddings), ``C = v sᵀ`` and ``S = C_t C_
   K labels used (with none either: a one-line ``DataError``, never a silently flat ``S``).
 - ``labels: all`` (CLIP-SemFeat-K): ``Y`` are all K labels of the dataset (the problem's
   ``labels``).
+- ``labels: vocabulary`` (no oracle, not the paper's): ``Y`` is an open vocabulary that comes
+  with objm, not with the dataset: LVIS v1's 1,203 categories, then the sim and APC classes they
+  do not already name (:func:`objm_plugins.data.shipped_vocabulary`, 1,248 labels), or
+  ``vocabulary: FILE`` (:func:`objm.method.vocabulary.read_vocabulary`).
+- ``labels: auto`` (no oracle): per problem, the ``auto_top`` (m) vocabulary labels its own crops
+  score highest (:func:`objm.method.vocabulary.auto_label_indices`): each crop of the problem,
+  target and source alike, contributes its ``auto_per_crop`` (k) best labels by ``C = v sᵀ``
+  over the whole vocabulary; each pooled label is scored by the highest ``C`` among the crops
+  that chose it, and the m best are kept (ties: the lower vocabulary index). No ground truth is
+  read; ``S = C_t C_sᵀ`` over those m labels.
+
+The vocabulary's text features are computed once per (model, weights, prompts), when the matcher
+is built (the ``vocabulary texts`` progress stage), and cached on disk like the label features below.
 
 ``stats()`` (``matcher_stats`` in results.json) records the label set used
-(``label_set``: ``present/both``, ``present/target`` or ``all``) and how many problems fell
-back to the K labels.
+(``label_set``: ``present/both``, ``present/target``, ``all``, ``vocabulary`` or
+``auto/top<m>/per_crop<k>``), how many problems fell back to the K labels, and for the open
+modes the vocabulary (origin, size, entries per source, sha256) and, with ``auto``, the mean
+labels per problem and ``auto_label_coverage``: the fraction of labelled crops whose class (or
+a synonym) is among their problem's auto labels. That uses the ground truth only to report, after
+the labels were chosen.
 
 Prompts come from the configured prompt set (``prompts`` group; default the template
 "A picture of a {}"). Label features are computed once per (model, weights, prompts):
@@ -42,13 +59,16 @@ from objm.embedding.cache import CachedEmbedder, EmbeddingCache
 from objm.embedding.matcher import STEP_BYTES, EmbeddingMatcher, build_extractor
 from objm.errors import ConfigError, DataError
 from objm.method.similarity import l2_normalise, label_text_features, semantic_similarity
+from objm.method.vocabulary import Vocabulary
 from objm.protocols import PromptSet, SignedExtractor
 from objm.types import Crop, MatchingProblem
+from objm_plugins.matchers.open_vocabulary import OPEN_LABEL_SETS, OpenVocabularyLabels
 
-__all__ = ["ClipSemFeatMatcher", "LABEL_SETS", "PRESENT_SETS", "make_prompt_set"]
+__all__ = ["ClipSemFeatMatcher", "LABEL_SETS", "OPEN_LABEL_SETS", "PRESENT_SETS", "make_prompt_set"]
 
-#: Accepted values of ``labels``: ``present`` (-N) and ``all`` (-K).
-LABEL_SETS = ("present", "all")
+#: Accepted values of ``labels``: ``present`` (-N), ``all`` (-K), and the open-vocabulary
+#: ``vocabulary`` and ``auto`` (no oracle; see the module docstring).
+LABEL_SETS = ("present", "all", *OPEN_LABEL_SETS)
 #: Accepted values of ``present`` (which labels -N calls present): ``both`` scenes' (the
 #: paper's Table I experiment) or the ``target``'s (the paper's method section).
 PRESENT_SETS = ("both", "target")
@@ -86,15 +106,21 @@ def _prompts_digest(item: tuple[str, tuple[str, ...]]) -> str:
     return hashlib.sha256("\0".join(item[1]).encode("utf-8")).hexdigest()
 
 
-class ClipSemFeatMatcher(EmbeddingMatcher):
-    """CLIP-SemFeat (-N with ``labels=present``, -K with ``labels=all``).
+class ClipSemFeatMatcher(OpenVocabularyLabels, EmbeddingMatcher):
+    """CLIP-SemFeat (-N with ``labels=present``, -K with ``labels=all``; no oracle with ``vocabulary``/``auto``).
 
     Args:
         model: open_clip architecture, ``hf-hub:org/repo`` or ``local-dir:/path``.
         pretrained: open_clip pretrained tag (the paper's: ``openai``).
-        labels: ``present`` (-N: ground-truth labels of the objects present) or ``all`` (-K).
+        labels: ``present`` (-N: ground-truth labels of the objects present), ``all`` (-K),
+            ``vocabulary`` (every label of the open vocabulary) or ``auto`` (per problem, the
+            vocabulary labels its crops score highest); see the module docstring.
         present: with ``labels=present``, ``both`` (default: labels of targets that a source
             also has, the paper's Table I) or ``target`` (every target's label, the method section).
+        vocabulary: with ``labels=vocabulary|auto``, a vocabulary file (YAML list or text, see
+            :mod:`objm.method.vocabulary`); None = objm's own (LVIS v1 + sim + APC).
+        auto_top: with ``labels=auto``, the labels kept per problem (m).
+        auto_per_crop: with ``labels=auto``, the labels each crop contributes to the pool (k).
         prompts: the prompt-set config (``prompts`` group); None = "A picture of a {}".
         normalise_semantic: L2-normalise each ``C`` row before ``S = C_t C_sᵀ`` (an
             ablation; the paper does not).
@@ -106,6 +132,8 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
         cache: embed crops and label prompts through the on-disk embedding cache.
+        cache_dtype: the crop features' storage precision in that cache, ``float32`` or ``float16``
+            (half the disk); label features stay float32.
 
     Raises:
         WeightsMissingError: the weights are not available (one line, exit code 2).
@@ -113,57 +141,80 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
     """
 
     def __init__(self, model: str = "ViT-B-32", pretrained: str | None = "openai", labels: str = "present",
-                 present: str = "both", prompts: dict[str, Any] | str | None = None,
+                 present: str = "both", vocabulary: str | None = None, auto_top: int = 16, auto_per_crop: int = 3,
+                 prompts: dict[str, Any] | str | None = None,
                  normalise_semantic: bool = False, weights: str | None = None, allow_random_weights: bool = False,
                  device: str = "auto", batch_size: int = 64, num_workers: int | None = None,
-                 precision: str = "auto", background: str = "keep", cache: bool = True) -> None:
+                 precision: str = "auto", background: str = "keep", cache: bool = True,
+                 cache_dtype: str = "float32") -> None:
         from objm_plugins.extractors.clip import ClipExtractor
 
-        self._check_labels(labels, present)
+        self._check_labels(labels, present, vocabulary, auto_top, auto_per_crop)
+        if labels in OPEN_LABEL_SETS:  # a bad vocabulary file fails before the model is built
+            from objm_plugins.data import load_vocabulary
+
+            vocabulary = load_vocabulary(vocabulary)
         prompt_set = make_prompt_set(prompts)
         extractor = build_extractor(ClipExtractor, {"model": model, "pretrained": pretrained}, dict(
             weights=weights, allow_random_weights=allow_random_weights, device=device, batch_size=batch_size,
             num_workers=num_workers, precision=precision, background=background))
-        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present)
+        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, vocabulary=vocabulary,
+                    auto_top=auto_top, auto_per_crop=auto_per_crop, cache_dtype=cache_dtype)
 
     @staticmethod
-    def _check_labels(labels: str, present: str = "both") -> None:
+    def _check_labels(labels: str, present: str = "both", vocabulary: Any = None, auto_top: int = 16,
+                      auto_per_crop: int = 3) -> None:
         if labels not in LABEL_SETS:
-            raise ConfigError(f"labels must be 'present' (-N) or 'all' (-K), got {labels!r}",
+            raise ConfigError(f"labels must be 'present' (-N), 'all' (-K), 'vocabulary' (the open vocabulary) or "
+                              f"'auto' (per problem, the vocabulary labels its crops score highest), got {labels!r}",
                               hint="e.g. matcher.labels=all")
         if present not in PRESENT_SETS:
             raise ConfigError(f"present must be 'both' (labels of objects in both scenes, the paper's Table I) or "
                               f"'target' (the target's labels), got {present!r}", hint="e.g. matcher.present=target")
+        if vocabulary not in (None, "") and labels not in OPEN_LABEL_SETS:
+            raise ConfigError(f"matcher.vocabulary={vocabulary} is read only with matcher.labels=vocabulary or auto "
+                              f"(labels={labels} takes the dataset's labels)", hint="add matcher.labels=vocabulary")
+        for name, value in (("auto_top", auto_top), ("auto_per_crop", auto_per_crop)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}", hint=f"e.g. matcher.{name}=8")
 
     @classmethod
     def from_extractor(cls, extractor: Any, labels: str = "present", prompts: Any = None,
                        normalise_semantic: bool = False, cache: bool = True, present: str = "both",
-                       **options: Any) -> "ClipSemFeatMatcher":
+                       vocabulary: Any = None, auto_top: int = 16, auto_per_crop: int = 3,
+                       cache_dtype: str = "float32", **options: Any) -> "ClipSemFeatMatcher":
         """The matcher over any extractor with ``encode_images`` and ``encode_texts`` (a CLIP-like model).
 
         Args:
             extractor: the image/text extractor (its ``signature``, if any, keys the caches).
-            labels: ``present`` (-N) or ``all`` (-K).
+            labels: ``present`` (-N), ``all`` (-K), ``vocabulary`` or ``auto``.
             prompts: a prompt-set config, name, or an object with ``prompts(label)``; None = the template.
             normalise_semantic: see the class.
             cache: embed through the on-disk embedding cache.
             present: see the class.
+            vocabulary: a vocabulary file, a :class:`~objm.method.vocabulary.Vocabulary`, or None (objm's own).
+            auto_top: see the class.
+            auto_per_crop: see the class.
+            cache_dtype: see the class.
             options: a subclass's own options (CLIP-Discrete's ``rule``).
         """
-        cls._check_labels(labels, present)
+        cls._check_labels(labels, present, None if isinstance(vocabulary, Vocabulary) else vocabulary,
+                          auto_top, auto_per_crop)
         self = cls.__new__(cls)
         prompt_set = prompts if isinstance(prompts, PromptSet) else make_prompt_set(prompts)
-        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, **options)
+        self._setup(extractor, labels, prompt_set, normalise_semantic, cache, present, vocabulary=vocabulary,
+                    auto_top=auto_top, auto_per_crop=auto_per_crop, cache_dtype=cache_dtype, **options)
         return self
 
     def _setup(self, extractor: Any, labels: str, prompt_set: Any, normalise_semantic: bool, cache: bool,
-               present: str = "both") -> None:
+               present: str = "both", vocabulary: Any = None, auto_top: int = 16, auto_per_crop: int = 3,
+               cache_dtype: str = "float32") -> None:
         self.labels = labels
         self.present = present
         self._fallbacks = 0  # problems whose -N label set was empty (the K labels were used)
         self.normalise_semantic = bool(normalise_semantic)
         self.prompt_set = prompt_set
-        super().__init__(extractor, cache=cache)
+        super().__init__(extractor, cache=cache, cache_dtype=cache_dtype)
         signature = (extractor.signature if isinstance(extractor, SignedExtractor) else None) \
             or {"extractor": type(extractor).__qualname__}
         text_signature = {k: v for k, v in signature.items() if k != "preprocess"}
@@ -172,6 +223,7 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         self._texts = CachedEmbedder(self._encode_labels, EmbeddingCache(text_signature) if cache else None,
                                      key=_label_key, digest=_prompts_digest)
         self._label_features: dict[str, np.ndarray] = {}
+        self._setup_vocabulary(vocabulary, auto_top, auto_per_crop)
 
     @classmethod
     def weights_identity_for(cls, model: str = "ViT-B-32", pretrained: str | None = "openai",
@@ -184,9 +236,9 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
     # --- text side ------------------------------------------------------------------------------
 
     def _encode_labels(self, items: list[tuple[str, tuple[str, ...]]]) -> np.ndarray:
-        """One feature per label: all prompts in one batched pass, then per-label means."""
+        """One feature per label: all prompts in batched passes, then per-label means."""
         texts = [t for _, prompts in items for t in prompts]
-        emb = self.extractor.encode_texts(texts)
+        emb = self._encode_texts(texts)
         bounds = np.cumsum([0] + [len(p) for _, p in items])
         return label_text_features([emb[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
 
@@ -219,7 +271,8 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
 
         -N: the labelled targets' labels in first-seen order; with ``present=both`` only those a
         source crop also has (``source`` None: no filtering). Unlabelled crops add nothing. An
-        empty -N set falls back to the K labels (``labels``). -K: ``labels``.
+        empty -N set falls back to the K labels (``labels``). -K: ``labels``. ``vocabulary``: every
+        vocabulary name; ``auto``: the auto set of the targets and sources (crop labels unread).
 
         Raises:
             DataError: -K with no labels, or -N with no label known at all (none among the
@@ -230,6 +283,10 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
                 raise DataError("the problem lists no labels: CLIP-SemFeat-K (labels=all) needs the dataset's labels",
                                 hint="use matcher.labels=present")
             return list(dict.fromkeys(labels))
+        if self.labels == "vocabulary":
+            return self._vocabulary.names
+        if self.labels == "auto":
+            return self._auto_labels_of(target, source or ())
         found = self._present_labels(target, source) or list(dict.fromkeys(labels))
         if not found:
             key = target[0].key if target else "(none)"
@@ -259,13 +316,16 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
             crops: the chunk's unique crops.
         """
         super().prepare(crops)
-        self.label_features([c.label for c in crops if c.label is not None])
+        if self._vocabulary is None:  # the open modes never read a crop's label
+            self.label_features([c.label for c in crops if c.label is not None])
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
+        label_set = {"present": f"present/{self.present}",
+                     "auto": f"auto/top{self.auto_top}/per_crop{self.auto_per_crop}"}.get(self.labels, self.labels)
         out.update(texts_embedded=self._texts.embedded, text_cache_hits=self._texts.hits,
-                   label_set=f"present/{self.present}" if self.labels == "present" else "all",
-                   label_set_fallbacks=self._fallbacks)
+                   label_set=label_set, label_set_fallbacks=self._fallbacks)
+        out.update(self._vocabulary_stats())
         return out
 
     # --- similarity -----------------------------------------------------------------------------
@@ -283,8 +343,11 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         """
         if not target or not source:  # nothing to compare (e.g. every object below min_area)
             return np.zeros((len(target), len(source)), dtype=np.float32)
+        if self.labels == "auto":
+            crops = [*target, *source]
+            return self._auto_similarity(self._vocabulary_scores(self.features(crops)), len(target), crops)
         y = self._labels_counted(target, labels, source)
-        return semantic_similarity(self.features(source), self.features(target), self.label_features(y),
+        return semantic_similarity(self.features(source), self.features(target), self._label_matrix(y),
                                    normalise_semantic=self.normalise_semantic)
 
     def similarity_many(self, problems: Sequence[MatchingProblem]) -> list[np.ndarray]:
@@ -296,6 +359,8 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
             up to float rounding.
         """
         feats, _, groups = self._grouped_rows(problems)
+        if self.labels == "auto":
+            return self._many_auto(problems, feats, groups)
         col: dict[str, int] = {}
         if self.labels == "present":
             # -N: a problem's columns are its own label set Y (at most n_t labels), padded to
@@ -314,7 +379,7 @@ class ClipSemFeatMatcher(EmbeddingMatcher):
         union = list(col)
         if not union:  # no problem has a label of its own (-N): each takes the per-problem fallback
             return [self.similarity(p.source, p.target, p.labels) for p in problems]
-        s_all = l2_normalise(self.label_features(union))
+        s_all = self._vocab_matrix if self.labels == "vocabulary" else l2_normalise(self.label_features(union))
         remap = None
         if len(feats) > sum(t.size + s.size for _, t, s in groups):
             # A matrix larger than these problems (prepared for more): C only for the crops used.

@@ -15,11 +15,13 @@ matcher/alexnet_s: '_name_: alexnet_s
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
+
+  cache_dtype: float32
 
   '
 matcher/clip_discrete: '_name_: clip_discrete
@@ -31,6 +33,12 @@ matcher/clip_discrete: '_name_: clip_discrete
   labels: present
 
   present: ${oc.select:fidelity.semfeat_present,both}
+
+  vocabulary: null
+
+  auto_top: 16
+
+  auto_per_crop: 3
 
   rule: ${oc.select:fidelity.clip_discrete_rule,paper}
 
@@ -48,11 +56,13 @@ matcher/clip_discrete: '_name_: clip_discrete
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
+
+  cache_dtype: float32
 
   '
 matcher/clip_semfeat: '_name_: clip_semfeat
@@ -64,6 +74,12 @@ matcher/clip_semfeat: '_name_: clip_semfeat
   labels: present
 
   present: ${oc.select:fidelity.semfeat_present,both}
+
+  vocabulary: null
+
+  auto_top: 16
+
+  auto_per_crop: 3
 
   prompts: ${oc.select:prompts,null}
 
@@ -79,11 +95,13 @@ matcher/clip_semfeat: '_name_: clip_semfeat
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
+
+  cache_dtype: float32
 
   '
 matcher/clip_visual: '_name_: clip_visual
@@ -102,11 +120,13 @@ matcher/clip_visual: '_name_: clip_visual
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
+
+  cache_dtype: float32
 
   '
 matcher/colour_hist: '_name_: colour_hist
@@ -118,6 +138,19 @@ matcher/colour_hist: '_name_: colour_hist
   pixels: ${oc.select:fidelity.colour_hist_pixels,crop}
 
   '
+matcher/fused: "_name_: fused\nparts:\n- clip_visual\n- clip_semfeat\nweights:\n-\
+  \ 0.5\n- 0.5\nnormalise: zscore\nallow_random_weights: false\ndevice: ${device}\n\
+  batch_size: 64\nnum_workers: null\nprecision: ${oc.select:fidelity.precision,auto}\nbackground: keep\ncache: true\ncache_dtype: float32\n\
+  part_args:\n  clip_visual:\n    _name_: clip_visual\n    model: ViT-B-32\n    pretrained:\
+  \ openai\n    weights: null\n    allow_random_weights: ${...allow_random_weights}\n\
+  \    device: ${...device}\n    batch_size: ${...batch_size}\n    num_workers: ${...num_workers}\n\
+  \    precision: ${...precision}\n    background: ${...background}\n    cache: ${...cache}\n    cache_dtype: ${...cache_dtype}\n\
+  \  clip_semfeat:\n    _name_: clip_semfeat\n    model: ViT-B-32\n    pretrained:\
+  \ openai\n    labels: present\n    present: ${oc.select:fidelity.semfeat_present,both}\n\
+  \    vocabulary: null\n    auto_top: 16\n    auto_per_crop: 3\n    prompts: ${oc.select:prompts,null}\n\
+  \    normalise_semantic: false\n    weights: null\n    allow_random_weights: ${...allow_random_weights}\n\
+  \    device: ${...device}\n    batch_size: ${...batch_size}\n    num_workers: ${...num_workers}\n\
+  \    precision: ${...precision}\n    background: ${...background}\n    cache: ${...cache}\n    cache_dtype: ${...cache_dtype}\n"
 matcher/ground_truth: '_name_: ground_truth
 
   by: auto
@@ -142,11 +175,13 @@ matcher/resnet50_g: '_name_: resnet50_g
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
+
+  cache_dtype: float32
 
   '
 matcher/resnet50_s: '_name_: resnet50_s
@@ -163,14 +198,16 @@ matcher/resnet50_s: '_name_: resnet50_s
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
   cache: true
 
+  cache_dtype: float32
+
   '
-matcher/visual: "_name_: visual\nextractor:\n  _name_: timm\n  model: vit_small_patch14_dinov2.lvd142m\nweights: null\nallow_random_weights: false\ndevice: ${device}\nbatch_size: 64\nnum_workers: null\nprecision: auto\nbackground: keep\ncache: true\n"
+matcher/visual: "_name_: visual\nextractor:\n  _name_: timm\n  model: vit_small_patch14_dinov2.lvd142m\nweights: null\nallow_random_weights: false\ndevice: ${device}\nbatch_size: 64\nnum_workers: null\nprecision: ${oc.select:fidelity.precision,auto}\nbackground: keep\ncache: true\ncache_dtype: float32\n"
 extractor/alexnet_conv3: '_name_: alexnet_conv3
 
   pretrained: IMAGENET1K_V1
@@ -185,7 +222,7 @@ extractor/alexnet_conv3: '_name_: alexnet_conv3
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
@@ -206,7 +243,7 @@ extractor/clip: '_name_: clip
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
@@ -234,7 +271,7 @@ extractor/resnet50_global: '_name_: resnet50_global
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
@@ -253,7 +290,7 @@ extractor/resnet50_spatial: '_name_: resnet50_spatial
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 
@@ -272,7 +309,7 @@ extractor/timm: '_name_: timm
 
   num_workers: null
 
-  precision: auto
+  precision: ${oc.select:fidelity.precision,auto}
 
   background: keep
 

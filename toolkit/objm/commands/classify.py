@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,8 @@ from objm.embedding.crops import crop_source
 from objm.config.knobs import Knobs, validate_knobs
 from objm.config.plugins import build_plugin
 from objm.errors import ConfigError, DataError
-from objm.method.classification import TOP_K, random_guess, rank_predictions, text_features
+from objm.method.classification import (TOP_K, candidate_truth, open_vocabulary_labels, random_guess,
+                                         rank_predictions, summarise_open, text_features, verify_open_prediction)
 from objm.protocols import PromptedMatcher, ReportsStats, SemanticExtractor, SemanticMatcher
 from objm.runs.header import results_header
 from objm.runs.rundir import ProblemLog, RunDir
@@ -118,16 +118,20 @@ def verify_prediction(record: dict[str, Any], classes: Sequence[str]) -> str | N
     return None
 
 
-def _read_predictions(path: Path, classes: Sequence[str], seal: tuple[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+def _read_predictions(path: Path, classes: Sequence[str], seal: tuple[str, dict[str, Any]],
+                      open_set: tuple[list[str], Any] | None = None) -> dict[str, dict[str, Any]]:
     """Finished, verified predictions by crop key (:func:`objm.runs.resume.read_sealed_records`).
 
     A torn last line (a killed run) is dropped; a line of another config refuses the file;
     an unsealed (older objm), edited or inconsistent line is dropped and its crop classified again.
+    ``open_set``: the open-vocabulary candidates and vocabulary the lines were predicted against.
     """
     from objm.runs.resume import read_sealed_records
 
+    verify = (lambda r: verify_open_prediction(r, classes, *open_set)) if open_set \
+        else (lambda r: verify_prediction(r, classes))
     return read_sealed_records(path, key=lambda r: str(r["key"]), chash=seal[0], knobs=seal[1],
-                               verify=lambda r: verify_prediction(r, classes), what="prediction")
+                               verify=verify, what="prediction")
 
 
 def _batches(items: Iterator[Any], size: int) -> Iterator[list[Any]]:
@@ -160,16 +164,22 @@ def run_classify(cfg: DictConfig, run_dir: str | os.PathLike, overrides: list[st
     with RunDir(run_dir).lock():
         resolved = resolved_config(cfg)
         # Construct everything first: a bad option fails before anything is written.
-        matcher = semantic_matcher(cfg)
+        # The dataset before the matcher: a missing dataset is reported before absent weights.
         source = crop_source(cfg, knobs.seed, cfg.get("crops"))
+        matcher = semantic_matcher(cfg)
+        # matcher.labels=vocabulary|auto: candidates from the open vocabulary, not the K classes
+        # (objm.method.classification); auto reads every crop once to choose them (not counted twice).
+        counts = dict(source.stats)
+        open_set = open_vocabulary_labels(matcher, source.crops(set()))
+        source.stats.update(counts)
         # The text side first: it loads the model and reads the prompt set, so absent weights or a
         # bad prompt file fail here, before the run directory is written.
-        label_features = matcher.label_features(source.classes)
+        label_features = matcher.label_features(open_set[0] if open_set else source.classes)
         rd, _ = open_run_dir(run_dir, resolved, overrides, log)
         seal = rd.seal_for(resolved)
         done, new = classify_crops(rd.path / PREDICTIONS, seal, matcher, source, label_features,
-                                   int(cfg.get("chunk_size", 256)), show_progress)
-        return write_results(rd, cfg, knobs, seal[0], matcher, source, done, new, choices, timer)
+                                   int(cfg.get("chunk_size", 256)), show_progress, open_set=open_set)
+        return write_results(rd, cfg, knobs, seal[0], matcher, source, done, new, choices, timer, open_set=open_set)
 
 
 def classify_knobs(cfg: DictConfig) -> Knobs:
@@ -181,32 +191,40 @@ def classify_knobs(cfg: DictConfig) -> Knobs:
 
 
 def classify_crops(path: Path, seal: tuple[str, dict[str, Any]], matcher: Any, source: Any, label_features: np.ndarray,
-                   chunk_size: int, show_progress: bool) -> tuple[dict[str, dict[str, Any]], int]:
+                   chunk_size: int, show_progress: bool,
+                   open_set: tuple[list[str], Any] | None = None) -> tuple[dict[str, dict[str, Any]], int]:
     """Classify the crops not yet in ``predictions.jsonl``, appending a line per crop.
+
+    ``open_set``: ``(candidates, vocabulary)`` of an open-vocabulary matcher; ``label_features`` are
+    then the candidates', a line's ``rank`` is the rank of the candidate that names the crop's class,
+    or null where none does (:mod:`objm.method.classification`).
 
     Returns:
         ``(every prediction record by crop key, earlier ones included; how many this run added)``.
     """
-    from objm.console import progress
     from objm.method.similarity import semantic_features
+    from objm.runs.progress import Stages
 
     classes = source.classes
-    done = _read_predictions(path, classes, seal)
+    names = open_set[0] if open_set else classes
+    done = _read_predictions(path, classes, seal, open_set)
     index = {c: i for i, c in enumerate(classes)}
     new = 0
-    bar = progress()
-    task = bar.add_task("classifying", total=None, completed=len(done))
-    with ProblemLog(path, sealed=seal) as plog, (bar if show_progress else nullcontext()):
+    # Stages as they start: problems (the crops' source), rendering (sim), embedding (the matcher's
+    # cache: crops, cache hits), classifying (crops scored against the K labels).
+    with ProblemLog(path, sealed=seal) as plog, Stages(show=show_progress) as stages:
+        classified = stages.stage("classifying", unit="crops", done=len(done))
         for chunk in _batches(source.crops(set(done)), chunk_size):
             scores = semantic_features(matcher.features(chunk), label_features)
-            top, rank = rank_predictions(scores, [index[c.label] for c in chunk])
+            truth = candidate_truth(*open_set, [c.label for c in chunk]) if open_set else [index[c.label] for c in chunk]
+            top, rank = rank_predictions(scores, truth)
             for crop, row, order, r in zip(chunk, scores, top, rank):
-                record = {"key": crop.key, "label": crop.label, "rank": int(r),
-                          "predictions": [{"label": classes[j], "score": round(float(row[j]), 6)} for j in order]}
+                record = {"key": crop.key, "label": crop.label, "rank": int(r) or None,  # None: no candidate names it
+                          "predictions": [{"label": names[j], "score": round(float(row[j]), 6)} for j in order]}
                 plog.add(record)
                 done[crop.key] = record
                 new += 1
-            bar.update(task, advance=len(chunk))
+            classified.advance(len(chunk))
     if not done:
         raise DataError(f"no labelled crops in {source.name}: nothing to classify",
                         hint="check the dataset (n_problems, classes) or the crops folder")
@@ -215,12 +233,12 @@ def classify_crops(path: Path, seal: tuple[str, dict[str, Any]], matcher: Any, s
 
 def write_results(rd: RunDir, cfg: DictConfig, knobs: Knobs, config_hash: str, matcher: Any, source: Any,
                   done: dict[str, dict[str, Any]], new: int, choices: dict[str, str] | None,
-                  timer: StageTimer) -> dict[str, Any]:
+                  timer: StageTimer, open_set: tuple[list[str], Any] | None = None) -> dict[str, Any]:
     """The metrics over every prediction and the header: written to ``results.json`` (and the confusion plot)."""
     from objm.config.compose import plugin_name
 
     classes = source.classes
-    metrics = summarise(done.values(), classes)
+    metrics = summarise_open(done.values(), classes, *open_set) if open_set else summarise(done.values(), classes)
     stats = matcher.stats() if isinstance(matcher, ReportsStats) else {}
     prompts_node = cfg.matcher.get("prompts") if "prompts" in cfg.matcher else None
     prompts_name = (prompts_node.get("_name_") if isinstance(prompts_node, DictConfig) else prompts_node) or "template"
@@ -237,10 +255,14 @@ def write_results(rd: RunDir, cfg: DictConfig, knobs: Knobs, config_hash: str, m
         "example_prompts": {classes[0]: list(matcher.prompt_set.prompts(classes[0]))}
         if isinstance(matcher, PromptedMatcher) else None,
         "crops_embedded": stats.get("crops_embedded"), "cache_hits": stats.get("cache_hits"),
+        # matcher.labels=vocabulary|auto: what the crops were classified against (None: the K classes).
+        "open_vocabulary": None if not open_set else {
+            "label_set": stats.get("label_set"), "vocabulary": open_set[1].describe(), "candidates": len(open_set[0]),
+            "auto_labels": open_set[0] if stats.get("label_set", "").startswith("auto") else None},
     })
     if knobs.plots:
         _plot(metrics, rd.path / "plots" / "confusion.png", f"{prompts_name}: zero-shot confusion "
-              f"(top-1 {100 * (metrics['top1'] or 0):.1f}%)")
+              f"(top-1 {100 * (metrics['top1'] or 0):.1f}%)", random_weights=results.get("weights") == "random")
     rd.write_results(results)
     return results
 
@@ -250,10 +272,11 @@ def _setting(cfg: DictConfig) -> str | None:
     return "/".join(parts) or None
 
 
-def _plot(metrics: dict[str, Any], path: Path, title: str) -> None:
+def _plot(metrics: dict[str, Any], path: Path, title: str, *, random_weights: bool = False) -> None:
     from objm.reports.plots import plot_confusion
 
     try:
-        plot_confusion(metrics["confusion"]["matrix"], metrics["confusion"]["classes"], path, title=title)
+        plot_confusion(metrics["confusion"]["matrix"], metrics["confusion"]["classes"], path, title=title,
+                       random_weights=random_weights)
     except Exception as exc:  # a plot is a by-product: it must not cost the run its results
         log.warning("confusion plot not written: %s: %s", type(exc).__name__, exc)

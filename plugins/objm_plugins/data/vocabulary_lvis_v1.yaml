@@ -1,0 +1,1216 @@
+# LVIS v1 category vocabulary: the 1,203 categories of LVIS v1 (id, name, synonyms), data only.
+#
+# Source: LVIS v1 (Gupta, Dollar and Girshick, "LVIS: A Dataset for Large Vocabulary Instance
+# Segmentation", CVPR 2019; https://www.lvisdataset.org), its annotation files' "categories"
+# (the same for lvis_v1_train.json and lvis_v1_val.json). LVIS annotations are licensed under
+# CC BY 4.0 (https://creativecommons.org/licenses/by/4.0/): this file is an adaptation that keeps
+# only each category's id, name and synonyms (no definition, synset, frequency or counts), in order
+# of id. Transcribed from the category list as published in facebookresearch/detectron2
+# (detectron2/data/datasets/lvis_v1_categories.py, itself generated from lvis_v1_val.json); no code.
+#
+# objm's open vocabulary (matcher.labels=vocabulary|auto; objm classify likewise) is this list, then
+# the sim catalogue's and APC 2016's class names (objm_plugins.data.shipped_vocabulary). Format: a
+# YAML list of {id, name, synonyms}, one per line; read with objm's strict loader, which refuses a name given twice.
+- {id: 1, name: aerosol_can, synonyms: [aerosol_can, spray_can]}
+- {id: 2, name: air_conditioner, synonyms: [air_conditioner]}
+- {id: 3, name: airplane, synonyms: [airplane, aeroplane]}
+- {id: 4, name: alarm_clock, synonyms: [alarm_clock]}
+- {id: 5, name: alcohol, synonyms: [alcohol, alcoholic_beverage]}
+- {id: 6, name: alligator, synonyms: [alligator, gator]}
+- {id: 7, name: almond, synonyms: [almond]}
+- {id: 8, name: ambulance, synonyms: [ambulance]}
+- {id: 9, name: amplifier, synonyms: [amplifier]}
+- {id: 10, name: anklet, synonyms: [anklet, ankle_bracelet]}
+- {id: 11, name: antenna, synonyms: [antenna, aerial, transmitting_aerial]}
+- {id: 12, name: apple, synonyms: [apple]}
+- {id: 13, name: applesauce, synonyms: [applesauce]}
+- {id: 14, name: apricot, synonyms: [apricot]}
+- {id: 15, name: apron, synonyms: [apron]}
+- {id: 16, name: aquarium, synonyms: [aquarium, fish_tank]}
+- {id: 17, name: arctic_(type_of_shoe), synonyms: [arctic_(type_of_shoe), galosh, golosh, rubber_(type_of_shoe), gumshoe]}
+- {id: 18, name: armband, synonyms: [armband]}
+- {id: 19, name: armchair, synonyms: [armchair]}
+- {id: 20, name: armoire, synonyms: [armoire]}
+- {id: 21, name: armor, synonyms: [armor, armour]}
+- {id: 22, name: artichoke, synonyms: [artichoke]}
+- {id: 23, name: trash_can, synonyms: [trash_can, garbage_can, wastebin, dustbin, trash_barrel, trash_bin]}
+- {id: 24, name: ashtray, synonyms: [ashtray]}
+- {id: 25, name: asparagus, synonyms: [asparagus]}
+- {id: 26, name: atomizer, synonyms: [atomizer, atomiser, spray, sprayer, nebulizer, nebuliser]}
+- {id: 27, name: avocado, synonyms: [avocado]}
+- {id: 28, name: award, synonyms: [award, accolade]}
+- {id: 29, name: awning, synonyms: [awning]}
+- {id: 30, name: ax, synonyms: [ax, axe]}
+- {id: 31, name: baboon, synonyms: [baboon]}
+- {id: 32, name: baby_buggy, synonyms: [baby_buggy, baby_carriage, perambulator, pram, stroller]}
+- {id: 33, name: basketball_backboard, synonyms: [basketball_backboard]}
+- {id: 34, name: backpack, synonyms: [backpack, knapsack, packsack, rucksack, haversack]}
+- {id: 35, name: handbag, synonyms: [handbag, purse, pocketbook]}
+- {id: 36, name: suitcase, synonyms: [suitcase, baggage, luggage]}
+- {id: 37, name: bagel, synonyms: [bagel, beigel]}
+- {id: 38, name: bagpipe, synonyms: [bagpipe]}
+- {id: 39, name: baguet, synonyms: [baguet, baguette]}
+- {id: 40, name: bait, synonyms: [bait, lure]}
+- {id: 41, name: ball, synonyms: [ball]}
+- {id: 42, name: ballet_skirt, synonyms: [ballet_skirt, tutu]}
+- {id: 43, name: balloon, synonyms: [balloon]}
+- {id: 44, name: bamboo, synonyms: [bamboo]}
+- {id: 45, name: banana, synonyms: [banana]}
+- {id: 46, name: Band_Aid, synonyms: [Band_Aid]}
+- {id: 47, name: bandage, synonyms: [bandage]}
+- {id: 48, name: bandanna, synonyms: [bandanna, bandana]}
+- {id: 49, name: banjo, synonyms: [banjo]}
+- {id: 50, name: banner, synonyms: [banner, streamer]}
+- {id: 51, name: barbell, synonyms: [barbell]}
+- {id: 52, name: barge, synonyms: [barge]}
+- {id: 53, name: barrel, synonyms: [barrel, cask]}
+- {id: 54, name: barrette, synonyms: [barrette]}
+- {id: 55, name: barrow, synonyms: [barrow, garden_cart, lawn_cart, wheelbarrow]}
+- {id: 56, name: baseball_base, synonyms: [baseball_base]}
+- {id: 57, name: baseball, synonyms: [baseball]}
+- {id: 58, name: baseball_bat, synonyms: [baseball_bat]}
+- {id: 59, name: baseball_cap, synonyms: [baseball_cap, jockey_cap, golf_cap]}
+- {id: 60, name: baseball_glove, synonyms: [baseball_glove, baseball_mitt]}
+- {id: 61, name: basket, synonyms: [basket, handbasket]}
+- {id: 62, name: basketball, synonyms: [basketball]}
+- {id: 63, name: bass_horn, synonyms: [bass_horn, sousaphone, tuba]}
+- {id: 64, name: bat_(animal), synonyms: [bat_(animal)]}
+- {id: 65, name: bath_mat, synonyms: [bath_mat]}
+- {id: 66, name: bath_towel, synonyms: [bath_towel]}
+- {id: 67, name: bathrobe, synonyms: [bathrobe]}
+- {id: 68, name: bathtub, synonyms: [bathtub, bathing_tub]}
+- {id: 69, name: batter_(food), synonyms: [batter_(food)]}
+- {id: 70, name: battery, synonyms: [battery]}
+- {id: 71, name: beachball, synonyms: [beachball]}
+- {id: 72, name: bead, synonyms: [bead]}
+- {id: 73, name: bean_curd, synonyms: [bean_curd, tofu]}
+- {id: 74, name: beanbag, synonyms: [beanbag]}
+- {id: 75, name: beanie, synonyms: [beanie, beany]}
+- {id: 76, name: bear, synonyms: [bear]}
+- {id: 77, name: bed, synonyms: [bed]}
+- {id: 78, name: bedpan, synonyms: [bedpan]}
+- {id: 79, name: bedspread, synonyms: [bedspread, bedcover, bed_covering, counterpane, spread]}
+- {id: 80, name: cow, synonyms: [cow]}
+- {id: 81, name: beef_(food), synonyms: [beef_(food), boeuf_(food)]}
+- {id: 82, name: beeper, synonyms: [beeper, pager]}
+- {id: 83, name: beer_bottle, synonyms: [beer_bottle]}
+- {id: 84, name: beer_can, synonyms: [beer_can]}
+- {id: 85, name: beetle, synonyms: [beetle]}
+- {id: 86, name: bell, synonyms: [bell]}
+- {id: 87, name: bell_pepper, synonyms: [bell_pepper, capsicum]}
+- {id: 88, name: belt, synonyms: [belt]}
+- {id: 89, name: belt_buckle, synonyms: [belt_buckle]}
+- {id: 90, name: bench, synonyms: [bench]}
+- {id: 91, name: beret, synonyms: [beret]}
+- {id: 92, name: bib, synonyms: [bib]}
+- {id: 93, name: Bible, synonyms: [Bible]}
+- {id: 94, name: bicycle, synonyms: [bicycle, bike_(bicycle)]}
+- {id: 95, name: visor, synonyms: [visor, vizor]}
+- {id: 96, name: billboard, synonyms: [billboard]}
+- {id: 97, name: binder, synonyms: [binder, ring-binder]}
+- {id: 98, name: binoculars, synonyms: [binoculars, field_glasses, opera_glasses]}
+- {id: 99, name: bird, synonyms: [bird]}
+- {id: 100, name: birdfeeder, synonyms: [birdfeeder]}
+- {id: 101, name: birdbath, synonyms: [birdbath]}
+- {id: 102, name: birdcage, synonyms: [birdcage]}
+- {id: 103, name: birdhouse, synonyms: [birdhouse]}
+- {id: 104, name: birthday_cake, synonyms: [birthday_cake]}
+- {id: 105, name: birthday_card, synonyms: [birthday_card]}
+- {id: 106, name: pirate_flag, synonyms: [pirate_flag]}
+- {id: 107, name: black_sheep, synonyms: [black_sheep]}
+- {id: 108, name: blackberry, synonyms: [blackberry]}
+- {id: 109, name: blackboard, synonyms: [blackboard, chalkboard]}
+- {id: 110, name: blanket, synonyms: [blanket]}
+- {id: 111, name: blazer, synonyms: [blazer, sport_jacket, sport_coat, sports_jacket, sports_coat]}
+- {id: 112, name: blender, synonyms: [blender, liquidizer, liquidiser]}
+- {id: 113, name: blimp, synonyms: [blimp]}
+- {id: 114, name: blinker, synonyms: [blinker, flasher]}
+- {id: 115, name: blouse, synonyms: [blouse]}
+- {id: 116, name: blueberry, synonyms: [blueberry]}
+- {id: 117, name: gameboard, synonyms: [gameboard]}
+- {id: 118, name: boat, synonyms: [boat, ship_(boat)]}
+- {id: 119, name: bob, synonyms: [bob, bobber, bobfloat]}
+- {id: 120, name: bobbin, synonyms: [bobbin, spool, reel]}
+- {id: 121, name: bobby_pin, synonyms: [bobby_pin, hairgrip]}
+- {id: 122, name: boiled_egg, synonyms: [boiled_egg, coddled_egg]}
+- {id: 123, name: bolo_tie, synonyms: [bolo_tie, bolo, bola_tie, bola]}
+- {id: 124, name: deadbolt, synonyms: [deadbolt]}
+- {id: 125, name: bolt, synonyms: [bolt]}
+- {id: 126, name: bonnet, synonyms: [bonnet]}
+- {id: 127, name: book, synonyms: [book]}
+- {id: 128, name: bookcase, synonyms: [bookcase]}
+- {id: 129, name: booklet, synonyms: [booklet, brochure, leaflet, pamphlet]}
+- {id: 130, name: bookmark, synonyms: [bookmark, bookmarker]}
+- {id: 131, name: boom_microphone, synonyms: [boom_microphone, microphone_boom]}
+- {id: 132, name: boot, synonyms: [boot]}
+- {id: 133, name: bottle, synonyms: [bottle]}
+- {id: 134, name: bottle_opener, synonyms: [bottle_opener]}
+- {id: 135, name: bouquet, synonyms: [bouquet]}
+- {id: 136, name: bow_(weapon), synonyms: [bow_(weapon)]}
+- {id: 137, name: bow_(decorative_ribbons), synonyms: [bow_(decorative_ribbons)]}
+- {id: 138, name: bow-tie, synonyms: [bow-tie, bowtie]}
+- {id: 139, name: bowl, synonyms: [bowl]}
+- {id: 140, name: pipe_bowl, synonyms: [pipe_bowl]}
+- {id: 141, name: bowler_hat, synonyms: [bowler_hat, bowler, derby_hat, derby, plug_hat]}
+- {id: 142, name: bowling_ball, synonyms: [bowling_ball]}
+- {id: 143, name: box, synonyms: [box]}
+- {id: 144, name: boxing_glove, synonyms: [boxing_glove]}
+- {id: 145, name: suspenders, synonyms: [suspenders]}
+- {id: 146, name: bracelet, synonyms: [bracelet, bangle]}
+- {id: 147, name: brass_plaque, synonyms: [brass_plaque]}
+- {id: 148, name: brassiere, synonyms: [brassiere, bra, bandeau]}
+- {id: 149, name: bread-bin, synonyms: [bread-bin, breadbox]}
+- {id: 150, name: bread, synonyms: [bread]}
+- {id: 151, name: breechcloth, synonyms: [breechcloth, breechclout, loincloth]}
+- {id: 152, name: bridal_gown, synonyms: [bridal_gown, wedding_gown, wedding_dress]}
+- {id: 153, name: briefcase, synonyms: [briefcase]}
+- {id: 154, name: broccoli, synonyms: [broccoli]}
+- {id: 155, name: broach, synonyms: [broach]}
+- {id: 156, name: broom, synonyms: [broom]}
+- {id: 157, name: brownie, synonyms: [brownie]}
+- {id: 158, name: brussels_sprouts, synonyms: [brussels_sprouts]}
+- {id: 159, name: bubble_gum, synonyms: [bubble_gum]}
+- {id: 160, name: bucket, synonyms: [bucket, pail]}
+- {id: 161, name: horse_buggy, synonyms: [horse_buggy]}
+- {id: 162, name: bull, synonyms: [horned_cow]}
+- {id: 163, name: bulldog, synonyms: [bulldog]}
+- {id: 164, name: bulldozer, synonyms: [bulldozer, dozer]}
+- {id: 165, name: bullet_train, synonyms: [bullet_train]}
+- {id: 166, name: bulletin_board, synonyms: [bulletin_board, notice_board]}
+- {id: 167, name: bulletproof_vest, synonyms: [bulletproof_vest]}
+- {id: 168, name: bullhorn, synonyms: [bullhorn, megaphone]}
+- {id: 169, name: bun, synonyms: [bun, roll]}
+- {id: 170, name: bunk_bed, synonyms: [bunk_bed]}
+- {id: 171, name: buoy, synonyms: [buoy]}
+- {id: 172, name: burrito, synonyms: [burrito]}
+- {id: 173, name: bus_(vehicle), synonyms: [bus_(vehicle), autobus, charabanc, double-decker, motorbus, motorcoach]}
+- {id: 174, name: business_card, synonyms: [business_card]}
+- {id: 175, name: butter, synonyms: [butter]}
+- {id: 176, name: butterfly, synonyms: [butterfly]}
+- {id: 177, name: button, synonyms: [button]}
+- {id: 178, name: cab_(taxi), synonyms: [cab_(taxi), taxi, taxicab]}
+- {id: 179, name: cabana, synonyms: [cabana]}
+- {id: 180, name: cabin_car, synonyms: [cabin_car, caboose]}
+- {id: 181, name: cabinet, synonyms: [cabinet]}
+- {id: 182, name: locker, synonyms: [locker, storage_locker]}
+- {id: 183, name: cake, synonyms: [cake]}
+- {id: 184, name: calculator, synonyms: [calculator]}
+- {id: 185, name: calendar, synonyms: [calendar]}
+- {id: 186, name: calf, synonyms: [calf]}
+- {id: 187, name: camcorder, synonyms: [camcorder]}
+- {id: 188, name: camel, synonyms: [camel]}
+- {id: 189, name: camera, synonyms: [camera]}
+- {id: 190, name: camera_lens, synonyms: [camera_lens]}
+- {id: 191, name: camper_(vehicle), synonyms: [camper_(vehicle), camping_bus, motor_home]}
+- {id: 192, name: can, synonyms: [can, tin_can]}
+- {id: 193, name: can_opener, synonyms: [can_opener, tin_opener]}
+- {id: 194, name: candle, synonyms: [candle, candlestick]}
+- {id: 195, name: candle_holder, synonyms: [candle_holder]}
+- {id: 196, name: candy_bar, synonyms: [candy_bar]}
+- {id: 197, name: candy_cane, synonyms: [candy_cane]}
+- {id: 198, name: walking_cane, synonyms: [walking_cane]}
+- {id: 199, name: canister, synonyms: [canister, cannister]}
+- {id: 200, name: canoe, synonyms: [canoe]}
+- {id: 201, name: cantaloup, synonyms: [cantaloup, cantaloupe]}
+- {id: 202, name: canteen, synonyms: [canteen]}
+- {id: 203, name: cap_(headwear), synonyms: [cap_(headwear)]}
+- {id: 204, name: bottle_cap, synonyms: [bottle_cap, cap_(container_lid)]}
+- {id: 205, name: cape, synonyms: [cape]}
+- {id: 206, name: cappuccino, synonyms: [cappuccino, coffee_cappuccino]}
+- {id: 207, name: car_(automobile), synonyms: [car_(automobile), auto_(automobile), automobile]}
+- {id: 208, name: railcar_(part_of_a_train), synonyms: [railcar_(part_of_a_train), railway_car_(part_of_a_train), railroad_car_(part_of_a_train)]}
+- {id: 209, name: elevator_car, synonyms: [elevator_car]}
+- {id: 210, name: car_battery, synonyms: [car_battery, automobile_battery]}
+- {id: 211, name: identity_card, synonyms: [identity_card]}
+- {id: 212, name: card, synonyms: [card]}
+- {id: 213, name: cardigan, synonyms: [cardigan]}
+- {id: 214, name: cargo_ship, synonyms: [cargo_ship, cargo_vessel]}
+- {id: 215, name: carnation, synonyms: [carnation]}
+- {id: 216, name: horse_carriage, synonyms: [horse_carriage]}
+- {id: 217, name: carrot, synonyms: [carrot]}
+- {id: 218, name: tote_bag, synonyms: [tote_bag]}
+- {id: 219, name: cart, synonyms: [cart]}
+- {id: 220, name: carton, synonyms: [carton]}
+- {id: 221, name: cash_register, synonyms: [cash_register, register_(for_cash_transactions)]}
+- {id: 222, name: casserole, synonyms: [casserole]}
+- {id: 223, name: cassette, synonyms: [cassette]}
+- {id: 224, name: cast, synonyms: [cast, plaster_cast, plaster_bandage]}
+- {id: 225, name: cat, synonyms: [cat]}
+- {id: 226, name: cauliflower, synonyms: [cauliflower]}
+- {id: 227, name: cayenne_(spice), synonyms: [cayenne_(spice), cayenne_pepper_(spice), red_pepper_(spice)]}
+- {id: 228, name: CD_player, synonyms: [CD_player]}
+- {id: 229, name: celery, synonyms: [celery]}
+- {id: 230, name: cellular_telephone, synonyms: [cellular_telephone, cellular_phone, cellphone, mobile_phone, smart_phone]}
+- {id: 231, name: chain_mail, synonyms: [chain_mail, ring_mail, chain_armor, chain_armour, ring_armor, ring_armour]}
+- {id: 232, name: chair, synonyms: [chair]}
+- {id: 233, name: chaise_longue, synonyms: [chaise_longue, chaise, daybed]}
+- {id: 234, name: chalice, synonyms: [chalice]}
+- {id: 235, name: chandelier, synonyms: [chandelier]}
+- {id: 236, name: chap, synonyms: [chap]}
+- {id: 237, name: checkbook, synonyms: [checkbook, chequebook]}
+- {id: 238, name: checkerboard, synonyms: [checkerboard]}
+- {id: 239, name: cherry, synonyms: [cherry]}
+- {id: 240, name: chessboard, synonyms: [chessboard]}
+- {id: 241, name: chicken_(animal), synonyms: [chicken_(animal)]}
+- {id: 242, name: chickpea, synonyms: [chickpea, garbanzo]}
+- {id: 243, name: chili_(vegetable), synonyms: [chili_(vegetable), chili_pepper_(vegetable), chilli_(vegetable), chilly_(vegetable), chile_(vegetable)]}
+- {id: 244, name: chime, synonyms: [chime, gong]}
+- {id: 245, name: chinaware, synonyms: [chinaware]}
+- {id: 246, name: crisp_(potato_chip), synonyms: [crisp_(potato_chip), potato_chip]}
+- {id: 247, name: poker_chip, synonyms: [poker_chip]}
+- {id: 248, name: chocolate_bar, synonyms: [chocolate_bar]}
+- {id: 249, name: chocolate_cake, synonyms: [chocolate_cake]}
+- {id: 250, name: chocolate_milk, synonyms: [chocolate_milk]}
+- {id: 251, name: chocolate_mousse, synonyms: [chocolate_mousse]}
+- {id: 252, name: choker, synonyms: [choker, collar, neckband]}
+- {id: 253, name: chopping_board, synonyms: [chopping_board, cutting_board, chopping_block]}
+- {id: 254, name: chopstick, synonyms: [chopstick]}
+- {id: 255, name: Christmas_tree, synonyms: [Christmas_tree]}
+- {id: 256, name: slide, synonyms: [slide]}
+- {id: 257, name: cider, synonyms: [cider, cyder]}
+- {id: 258, name: cigar_box, synonyms: [cigar_box]}
+- {id: 259, name: cigarette, synonyms: [cigarette]}
+- {id: 260, name: cigarette_case, synonyms: [cigarette_case, cigarette_pack]}
+- {id: 261, name: cistern, synonyms: [cistern, water_tank]}
+- {id: 262, name: clarinet, synonyms: [clarinet]}
+- {id: 263, name: clasp, synonyms: [clasp]}
+- {id: 264, name: cleansing_agent, synonyms: [cleansing_agent, cleanser, cleaner]}
+- {id: 265, name: cleat_(for_securing_rope), synonyms: [cleat_(for_securing_rope)]}
+- {id: 266, name: clementine, synonyms: [clementine]}
+- {id: 267, name: clip, synonyms: [clip]}
+- {id: 268, name: clipboard, synonyms: [clipboard]}
+- {id: 269, name: clippers_(for_plants), synonyms: [clippers_(for_plants)]}
+- {id: 270, name: cloak, synonyms: [cloak]}
+- {id: 271, name: clock, synonyms: [clock, timepiece, timekeeper]}
+- {id: 272, name: clock_tower, synonyms: [clock_tower]}
+- {id: 273, name: clothes_hamper, synonyms: [clothes_hamper, laundry_basket, clothes_basket]}
+- {id: 274, name: clothespin, synonyms: [clothespin, clothes_peg]}
+- {id: 275, name: clutch_bag, synonyms: [clutch_bag]}
+- {id: 276, name: coaster, synonyms: [coaster]}
+- {id: 277, name: coat, synonyms: [coat]}
+- {id: 278, name: coat_hanger, synonyms: [coat_hanger, clothes_hanger, dress_hanger]}
+- {id: 279, name: coatrack, synonyms: [coatrack, hatrack]}
+- {id: 280, name: cock, synonyms: [cock, rooster]}
+- {id: 281, name: cockroach, synonyms: [cockroach]}
+- {id: 282, name: cocoa_(beverage), synonyms: [cocoa_(beverage), hot_chocolate_(beverage), drinking_chocolate]}
+- {id: 283, name: coconut, synonyms: [coconut, cocoanut]}
+- {id: 284, name: coffee_maker, synonyms: [coffee_maker, coffee_machine]}
+- {id: 285, name: coffee_table, synonyms: [coffee_table, cocktail_table]}
+- {id: 286, name: coffeepot, synonyms: [coffeepot]}
+- {id: 287, name: coil, synonyms: [coil]}
+- {id: 288, name: coin, synonyms: [coin]}
+- {id: 289, name: colander, synonyms: [colander, cullender]}
+- {id: 290, name: coleslaw, synonyms: [coleslaw, slaw]}
+- {id: 291, name: coloring_material, synonyms: [coloring_material, colouring_material]}
+- {id: 292, name: combination_lock, synonyms: [combination_lock]}
+- {id: 293, name: pacifier, synonyms: [pacifier, teething_ring]}
+- {id: 294, name: comic_book, synonyms: [comic_book]}
+- {id: 295, name: compass, synonyms: [compass]}
+- {id: 296, name: computer_keyboard, synonyms: [computer_keyboard, keyboard_(computer)]}
+- {id: 297, name: condiment, synonyms: [condiment]}
+- {id: 298, name: cone, synonyms: [cone, traffic_cone]}
+- {id: 299, name: control, synonyms: [control, controller]}
+- {id: 300, name: convertible_(automobile), synonyms: [convertible_(automobile)]}
+- {id: 301, name: sofa_bed, synonyms: [sofa_bed]}
+- {id: 302, name: cooker, synonyms: [cooker]}
+- {id: 303, name: cookie, synonyms: [cookie, cooky, biscuit_(cookie)]}
+- {id: 304, name: cooking_utensil, synonyms: [cooking_utensil]}
+- {id: 305, name: cooler_(for_food), synonyms: [cooler_(for_food), ice_chest]}
+- {id: 306, name: cork_(bottle_plug), synonyms: [cork_(bottle_plug), bottle_cork]}
+- {id: 307, name: corkboard, synonyms: [corkboard]}
+- {id: 308, name: corkscrew, synonyms: [corkscrew, bottle_screw]}
+- {id: 309, name: edible_corn, synonyms: [edible_corn, corn, maize]}
+- {id: 310, name: cornbread, synonyms: [cornbread]}
+- {id: 311, name: cornet, synonyms: [cornet, horn, trumpet]}
+- {id: 312, name: cornice, synonyms: [cornice, valance, valance_board, pelmet]}
+- {id: 313, name: cornmeal, synonyms: [cornmeal]}
+- {id: 314, name: corset, synonyms: [corset, girdle]}
+- {id: 315, name: costume, synonyms: [costume]}
+- {id: 316, name: cougar, synonyms: [cougar, puma, catamount, mountain_lion, panther]}
+- {id: 317, name: coverall, synonyms: [coverall]}
+- {id: 318, name: cowbell, synonyms: [cowbell]}
+- {id: 319, name: cowboy_hat, synonyms: [cowboy_hat, ten-gallon_hat]}
+- {id: 320, name: crab_(animal), synonyms: [crab_(animal)]}
+- {id: 321, name: crabmeat, synonyms: [crabmeat]}
+- {id: 322, name: cracker, synonyms: [cracker]}
+- {id: 323, name: crape, synonyms: [crape, crepe, French_pancake]}
+- {id: 324, name: crate, synonyms: [crate]}
+- {id: 325, name: crayon, synonyms: [crayon, wax_crayon]}
+- {id: 326, name: cream_pitcher, synonyms: [cream_pitcher]}
+- {id: 327, name: crescent_roll, synonyms: [crescent_roll, croissant]}
+- {id: 328, name: crib, synonyms: [crib, cot]}
+- {id: 329, name: crock_pot, synonyms: [crock_pot, earthenware_jar]}
+- {id: 330, name: crossbar, synonyms: [crossbar]}
+- {id: 331, name: crouton, synonyms: [crouton]}
+- {id: 332, name: crow, synonyms: [crow]}
+- {id: 333, name: crowbar, synonyms: [crowbar, wrecking_bar, pry_bar]}
+- {id: 334, name: crown, synonyms: [crown]}
+- {id: 335, name: crucifix, synonyms: [crucifix]}
+- {id: 336, name: cruise_ship, synonyms: [cruise_ship, cruise_liner]}
+- {id: 337, name: police_cruiser, synonyms: [police_cruiser, patrol_car, police_car, squad_car]}
+- {id: 338, name: crumb, synonyms: [crumb]}
+- {id: 339, name: crutch, synonyms: [crutch]}
+- {id: 340, name: cub_(animal), synonyms: [cub_(animal)]}
+- {id: 341, name: cube, synonyms: [cube, square_block]}
+- {id: 342, name: cucumber, synonyms: [cucumber, cuke]}
+- {id: 343, name: cufflink, synonyms: [cufflink]}
+- {id: 344, name: cup, synonyms: [cup]}
+- {id: 345, name: trophy_cup, synonyms: [trophy_cup]}
+- {id: 346, name: cupboard, synonyms: [cupboard, closet]}
+- {id: 347, name: cupcake, synonyms: [cupcake]}
+- {id: 348, name: hair_curler, synonyms: [hair_curler, hair_roller, hair_crimper]}
+- {id: 349, name: curling_iron, synonyms: [curling_iron]}
+- {id: 350, name: curtain, synonyms: [curtain, drapery]}
+- {id: 351, name: cushion, synonyms: [cushion]}
+- {id: 352, name: cylinder, synonyms: [cylinder]}
+- {id: 353, name: cymbal, synonyms: [cymbal]}
+- {id: 354, name: dagger, synonyms: [dagger]}
+- {id: 355, name: dalmatian, synonyms: [dalmatian]}
+- {id: 356, name: dartboard, synonyms: [dartboard]}
+- {id: 357, name: date_(fruit), synonyms: [date_(fruit)]}
+- {id: 358, name: deck_chair, synonyms: [deck_chair, beach_chair]}
+- {id: 359, name: deer, synonyms: [deer, cervid]}
+- {id: 360, name: dental_floss, synonyms: [dental_floss, floss]}
+- {id: 361, name: desk, synonyms: [desk]}
+- {id: 362, name: detergent, synonyms: [detergent]}
+- {id: 363, name: diaper, synonyms: [diaper]}
+- {id: 364, name: diary, synonyms: [diary, journal]}
+- {id: 365, name: die, synonyms: [die, dice]}
+- {id: 366, name: dinghy, synonyms: [dinghy, dory, rowboat]}
+- {id: 367, name: dining_table, synonyms: [dining_table]}
+- {id: 368, name: tux, synonyms: [tux, tuxedo]}
+- {id: 369, name: dish, synonyms: [dish]}
+- {id: 370, name: dish_antenna, synonyms: [dish_antenna]}
+- {id: 371, name: dishrag, synonyms: [dishrag, dishcloth]}
+- {id: 372, name: dishtowel, synonyms: [dishtowel, tea_towel]}
+- {id: 373, name: dishwasher, synonyms: [dishwasher, dishwashing_machine]}
+- {id: 374, name: dishwasher_detergent, synonyms: [dishwasher_detergent, dishwashing_detergent, dishwashing_liquid, dishsoap]}
+- {id: 375, name: dispenser, synonyms: [dispenser]}
+- {id: 376, name: diving_board, synonyms: [diving_board]}
+- {id: 377, name: Dixie_cup, synonyms: [Dixie_cup, paper_cup]}
+- {id: 378, name: dog, synonyms: [dog]}
+- {id: 379, name: dog_collar, synonyms: [dog_collar]}
+- {id: 380, name: doll, synonyms: [doll]}
+- {id: 381, name: dollar, synonyms: [dollar, dollar_bill, one_dollar_bill]}
+- {id: 382, name: dollhouse, synonyms: [dollhouse, doll's_house]}
+- {id: 383, name: dolphin, synonyms: [dolphin]}
+- {id: 384, name: domestic_ass, synonyms: [domestic_ass, donkey]}
+- {id: 385, name: doorknob, synonyms: [doorknob, doorhandle]}
+- {id: 386, name: doormat, synonyms: [doormat, welcome_mat]}
+- {id: 387, name: doughnut, synonyms: [doughnut, donut]}
+- {id: 388, name: dove, synonyms: [dove]}
+- {id: 389, name: dragonfly, synonyms: [dragonfly]}
+- {id: 390, name: drawer, synonyms: [drawer]}
+- {id: 391, name: underdrawers, synonyms: [underdrawers, boxers, boxershorts]}
+- {id: 392, name: dress, synonyms: [dress, frock]}
+- {id: 393, name: dress_hat, synonyms: [dress_hat, high_hat, opera_hat, silk_hat, top_hat]}
+- {id: 394, name: dress_suit, synonyms: [dress_suit]}
+- {id: 395, name: dresser, synonyms: [dresser]}
+- {id: 396, name: drill, synonyms: [drill]}
+- {id: 397, name: drone, synonyms: [drone]}
+- {id: 398, name: dropper, synonyms: [dropper, eye_dropper]}
+- {id: 399, name: drum_(musical_instrument), synonyms: [drum_(musical_instrument)]}
+- {id: 400, name: drumstick, synonyms: [drumstick]}
+- {id: 401, name: duck, synonyms: [duck]}
+- {id: 402, name: duckling, synonyms: [duckling]}
+- {id: 403, name: duct_tape, synonyms: [duct_tape]}
+- {id: 404, name: duffel_bag, synonyms: [duffel_bag, duffle_bag, duffel, duffle]}
+- {id: 405, name: dumbbell, synonyms: [dumbbell]}
+- {id: 406, name: dumpster, synonyms: [dumpster]}
+- {id: 407, name: dustpan, synonyms: [dustpan]}
+- {id: 408, name: eagle, synonyms: [eagle]}
+- {id: 409, name: earphone, synonyms: [earphone, earpiece, headphone]}
+- {id: 410, name: earplug, synonyms: [earplug]}
+- {id: 411, name: earring, synonyms: [earring]}
+- {id: 412, name: easel, synonyms: [easel]}
+- {id: 413, name: eclair, synonyms: [eclair]}
+- {id: 414, name: eel, synonyms: [eel]}
+- {id: 415, name: egg, synonyms: [egg, eggs]}
+- {id: 416, name: egg_roll, synonyms: [egg_roll, spring_roll]}
+- {id: 417, name: egg_yolk, synonyms: [egg_yolk, yolk_(egg)]}
+- {id: 418, name: eggbeater, synonyms: [eggbeater, eggwhisk]}
+- {id: 419, name: eggplant, synonyms: [eggplant, aubergine]}
+- {id: 420, name: electric_chair, synonyms: [electric_chair]}
+- {id: 421, name: refrigerator, synonyms: [refrigerator]}
+- {id: 422, name: elephant, synonyms: [elephant]}
+- {id: 423, name: elk, synonyms: [elk, moose]}
+- {id: 424, name: envelope, synonyms: [envelope]}
+- {id: 425, name: eraser, synonyms: [eraser]}
+- {id: 426, name: escargot, synonyms: [escargot]}
+- {id: 427, name: eyepatch, synonyms: [eyepatch]}
+- {id: 428, name: falcon, synonyms: [falcon]}
+- {id: 429, name: fan, synonyms: [fan]}
+- {id: 430, name: faucet, synonyms: [faucet, spigot, tap]}
+- {id: 431, name: fedora, synonyms: [fedora]}
+- {id: 432, name: ferret, synonyms: [ferret]}
+- {id: 433, name: Ferris_wheel, synonyms: [Ferris_wheel]}
+- {id: 434, name: ferry, synonyms: [ferry, ferryboat]}
+- {id: 435, name: fig_(fruit), synonyms: [fig_(fruit)]}
+- {id: 436, name: fighter_jet, synonyms: [fighter_jet, fighter_aircraft, attack_aircraft]}
+- {id: 437, name: figurine, synonyms: [figurine]}
+- {id: 438, name: file_cabinet, synonyms: [file_cabinet, filing_cabinet]}
+- {id: 439, name: file_(tool), synonyms: [file_(tool)]}
+- {id: 440, name: fire_alarm, synonyms: [fire_alarm, smoke_alarm]}
+- {id: 441, name: fire_engine, synonyms: [fire_engine, fire_truck]}
+- {id: 442, name: fire_extinguisher, synonyms: [fire_extinguisher, extinguisher]}
+- {id: 443, name: fire_hose, synonyms: [fire_hose]}
+- {id: 444, name: fireplace, synonyms: [fireplace]}
+- {id: 445, name: fireplug, synonyms: [fireplug, fire_hydrant, hydrant]}
+- {id: 446, name: first-aid_kit, synonyms: [first-aid_kit]}
+- {id: 447, name: fish, synonyms: [fish]}
+- {id: 448, name: fish_(food), synonyms: [fish_(food)]}
+- {id: 449, name: fishbowl, synonyms: [fishbowl, goldfish_bowl]}
+- {id: 450, name: fishing_rod, synonyms: [fishing_rod, fishing_pole]}
+- {id: 451, name: flag, synonyms: [flag]}
+- {id: 452, name: flagpole, synonyms: [flagpole, flagstaff]}
+- {id: 453, name: flamingo, synonyms: [flamingo]}
+- {id: 454, name: flannel, synonyms: [flannel]}
+- {id: 455, name: flap, synonyms: [flap]}
+- {id: 456, name: flash, synonyms: [flash, flashbulb]}
+- {id: 457, name: flashlight, synonyms: [flashlight, torch]}
+- {id: 458, name: fleece, synonyms: [fleece]}
+- {id: 459, name: flip-flop_(sandal), synonyms: [flip-flop_(sandal)]}
+- {id: 460, name: flipper_(footwear), synonyms: [flipper_(footwear), fin_(footwear)]}
+- {id: 461, name: flower_arrangement, synonyms: [flower_arrangement, floral_arrangement]}
+- {id: 462, name: flute_glass, synonyms: [flute_glass, champagne_flute]}
+- {id: 463, name: foal, synonyms: [foal]}
+- {id: 464, name: folding_chair, synonyms: [folding_chair]}
+- {id: 465, name: food_processor, synonyms: [food_processor]}
+- {id: 466, name: football_(American), synonyms: [football_(American)]}
+- {id: 467, name: football_helmet, synonyms: [football_helmet]}
+- {id: 468, name: footstool, synonyms: [footstool, footrest]}
+- {id: 469, name: fork, synonyms: [fork]}
+- {id: 470, name: forklift, synonyms: [forklift]}
+- {id: 471, name: freight_car, synonyms: [freight_car]}
+- {id: 472, name: French_toast, synonyms: [French_toast]}
+- {id: 473, name: freshener, synonyms: [freshener, air_freshener]}
+- {id: 474, name: frisbee, synonyms: [frisbee]}
+- {id: 475, name: frog, synonyms: [frog, toad, toad_frog]}
+- {id: 476, name: fruit_juice, synonyms: [fruit_juice]}
+- {id: 477, name: frying_pan, synonyms: [frying_pan, frypan, skillet]}
+- {id: 478, name: fudge, synonyms: [fudge]}
+- {id: 479, name: funnel, synonyms: [funnel]}
+- {id: 480, name: futon, synonyms: [futon]}
+- {id: 481, name: gag, synonyms: [gag, muzzle]}
+- {id: 482, name: garbage, synonyms: [garbage]}
+- {id: 483, name: garbage_truck, synonyms: [garbage_truck]}
+- {id: 484, name: garden_hose, synonyms: [garden_hose]}
+- {id: 485, name: gargle, synonyms: [gargle, mouthwash]}
+- {id: 486, name: gargoyle, synonyms: [gargoyle]}
+- {id: 487, name: garlic, synonyms: [garlic, ail]}
+- {id: 488, name: gasmask, synonyms: [gasmask, respirator, gas_helmet]}
+- {id: 489, name: gazelle, synonyms: [gazelle]}
+- {id: 490, name: gelatin, synonyms: [gelatin, jelly]}
+- {id: 491, name: gemstone, synonyms: [gemstone]}
+- {id: 492, name: generator, synonyms: [generator]}
+- {id: 493, name: giant_panda, synonyms: [giant_panda, panda, panda_bear]}
+- {id: 494, name: gift_wrap, synonyms: [gift_wrap]}
+- {id: 495, name: ginger, synonyms: [ginger, gingerroot]}
+- {id: 496, name: giraffe, synonyms: [giraffe]}
+- {id: 497, name: cincture, synonyms: [cincture, sash, waistband, waistcloth]}
+- {id: 498, name: glass_(drink_container), synonyms: [glass_(drink_container), drinking_glass]}
+- {id: 499, name: globe, synonyms: [globe]}
+- {id: 500, name: glove, synonyms: [glove]}
+- {id: 501, name: goat, synonyms: [goat]}
+- {id: 502, name: goggles, synonyms: [goggles]}
+- {id: 503, name: goldfish, synonyms: [goldfish]}
+- {id: 504, name: golf_club, synonyms: [golf_club, golf-club]}
+- {id: 505, name: golfcart, synonyms: [golfcart]}
+- {id: 506, name: gondola_(boat), synonyms: [gondola_(boat)]}
+- {id: 507, name: goose, synonyms: [goose]}
+- {id: 508, name: gorilla, synonyms: [gorilla]}
+- {id: 509, name: gourd, synonyms: [gourd]}
+- {id: 510, name: grape, synonyms: [grape]}
+- {id: 511, name: grater, synonyms: [grater]}
+- {id: 512, name: gravestone, synonyms: [gravestone, headstone, tombstone]}
+- {id: 513, name: gravy_boat, synonyms: [gravy_boat, gravy_holder]}
+- {id: 514, name: green_bean, synonyms: [green_bean]}
+- {id: 515, name: green_onion, synonyms: [green_onion, spring_onion, scallion]}
+- {id: 516, name: griddle, synonyms: [griddle]}
+- {id: 517, name: grill, synonyms: [grill, grille, grillwork, radiator_grille]}
+- {id: 518, name: grits, synonyms: [grits, hominy_grits]}
+- {id: 519, name: grizzly, synonyms: [grizzly, grizzly_bear]}
+- {id: 520, name: grocery_bag, synonyms: [grocery_bag]}
+- {id: 521, name: guitar, synonyms: [guitar]}
+- {id: 522, name: gull, synonyms: [gull, seagull]}
+- {id: 523, name: gun, synonyms: [gun]}
+- {id: 524, name: hairbrush, synonyms: [hairbrush]}
+- {id: 525, name: hairnet, synonyms: [hairnet]}
+- {id: 526, name: hairpin, synonyms: [hairpin]}
+- {id: 527, name: halter_top, synonyms: [halter_top]}
+- {id: 528, name: ham, synonyms: [ham, jambon, gammon]}
+- {id: 529, name: hamburger, synonyms: [hamburger, beefburger, burger]}
+- {id: 530, name: hammer, synonyms: [hammer]}
+- {id: 531, name: hammock, synonyms: [hammock]}
+- {id: 532, name: hamper, synonyms: [hamper]}
+- {id: 533, name: hamster, synonyms: [hamster]}
+- {id: 534, name: hair_dryer, synonyms: [hair_dryer]}
+- {id: 535, name: hand_glass, synonyms: [hand_glass, hand_mirror]}
+- {id: 536, name: hand_towel, synonyms: [hand_towel, face_towel]}
+- {id: 537, name: handcart, synonyms: [handcart, pushcart, hand_truck]}
+- {id: 538, name: handcuff, synonyms: [handcuff]}
+- {id: 539, name: handkerchief, synonyms: [handkerchief]}
+- {id: 540, name: handle, synonyms: [handle, grip, handgrip]}
+- {id: 541, name: handsaw, synonyms: [handsaw, carpenter's_saw]}
+- {id: 542, name: hardback_book, synonyms: [hardback_book, hardcover_book]}
+- {id: 543, name: harmonium, synonyms: [harmonium, organ_(musical_instrument), reed_organ_(musical_instrument)]}
+- {id: 544, name: hat, synonyms: [hat]}
+- {id: 545, name: hatbox, synonyms: [hatbox]}
+- {id: 546, name: veil, synonyms: [veil]}
+- {id: 547, name: headband, synonyms: [headband]}
+- {id: 548, name: headboard, synonyms: [headboard]}
+- {id: 549, name: headlight, synonyms: [headlight, headlamp]}
+- {id: 550, name: headscarf, synonyms: [headscarf]}
+- {id: 551, name: headset, synonyms: [headset]}
+- {id: 552, name: headstall_(for_horses), synonyms: [headstall_(for_horses), headpiece_(for_horses)]}
+- {id: 553, name: heart, synonyms: [heart]}
+- {id: 554, name: heater, synonyms: [heater, warmer]}
+- {id: 555, name: helicopter, synonyms: [helicopter]}
+- {id: 556, name: helmet, synonyms: [helmet]}
+- {id: 557, name: heron, synonyms: [heron]}
+- {id: 558, name: highchair, synonyms: [highchair, feeding_chair]}
+- {id: 559, name: hinge, synonyms: [hinge]}
+- {id: 560, name: hippopotamus, synonyms: [hippopotamus]}
+- {id: 561, name: hockey_stick, synonyms: [hockey_stick]}
+- {id: 562, name: hog, synonyms: [hog, pig]}
+- {id: 563, name: home_plate_(baseball), synonyms: [home_plate_(baseball), home_base_(baseball)]}
+- {id: 564, name: honey, synonyms: [honey]}
+- {id: 565, name: fume_hood, synonyms: [fume_hood, exhaust_hood]}
+- {id: 566, name: hook, synonyms: [hook]}
+- {id: 567, name: hookah, synonyms: [hookah, narghile, nargileh, sheesha, shisha, water_pipe]}
+- {id: 568, name: hornet, synonyms: [hornet]}
+- {id: 569, name: horse, synonyms: [horse]}
+- {id: 570, name: hose, synonyms: [hose, hosepipe]}
+- {id: 571, name: hot-air_balloon, synonyms: [hot-air_balloon]}
+- {id: 572, name: hotplate, synonyms: [hotplate]}
+- {id: 573, name: hot_sauce, synonyms: [hot_sauce]}
+- {id: 574, name: hourglass, synonyms: [hourglass]}
+- {id: 575, name: houseboat, synonyms: [houseboat]}
+- {id: 576, name: hummingbird, synonyms: [hummingbird]}
+- {id: 577, name: hummus, synonyms: [hummus, humus, hommos, hoummos, humous]}
+- {id: 578, name: polar_bear, synonyms: [polar_bear]}
+- {id: 579, name: icecream, synonyms: [icecream]}
+- {id: 580, name: popsicle, synonyms: [popsicle]}
+- {id: 581, name: ice_maker, synonyms: [ice_maker]}
+- {id: 582, name: ice_pack, synonyms: [ice_pack, ice_bag]}
+- {id: 583, name: ice_skate, synonyms: [ice_skate]}
+- {id: 584, name: igniter, synonyms: [igniter, ignitor, lighter]}
+- {id: 585, name: inhaler, synonyms: [inhaler, inhalator]}
+- {id: 586, name: iPod, synonyms: [iPod]}
+- {id: 587, name: iron_(for_clothing), synonyms: [iron_(for_clothing), smoothing_iron_(for_clothing)]}
+- {id: 588, name: ironing_board, synonyms: [ironing_board]}
+- {id: 589, name: jacket, synonyms: [jacket]}
+- {id: 590, name: jam, synonyms: [jam]}
+- {id: 591, name: jar, synonyms: [jar]}
+- {id: 592, name: jean, synonyms: [jean, blue_jean, denim]}
+- {id: 593, name: jeep, synonyms: [jeep, landrover]}
+- {id: 594, name: jelly_bean, synonyms: [jelly_bean, jelly_egg]}
+- {id: 595, name: jersey, synonyms: [jersey, T-shirt, tee_shirt]}
+- {id: 596, name: jet_plane, synonyms: [jet_plane, jet-propelled_plane]}
+- {id: 597, name: jewel, synonyms: [jewel, gem, precious_stone]}
+- {id: 598, name: jewelry, synonyms: [jewelry, jewellery]}
+- {id: 599, name: joystick, synonyms: [joystick]}
+- {id: 600, name: jumpsuit, synonyms: [jumpsuit]}
+- {id: 601, name: kayak, synonyms: [kayak]}
+- {id: 602, name: keg, synonyms: [keg]}
+- {id: 603, name: kennel, synonyms: [kennel, doghouse]}
+- {id: 604, name: kettle, synonyms: [kettle, boiler]}
+- {id: 605, name: key, synonyms: [key]}
+- {id: 606, name: keycard, synonyms: [keycard]}
+- {id: 607, name: kilt, synonyms: [kilt]}
+- {id: 608, name: kimono, synonyms: [kimono]}
+- {id: 609, name: kitchen_sink, synonyms: [kitchen_sink]}
+- {id: 610, name: kitchen_table, synonyms: [kitchen_table]}
+- {id: 611, name: kite, synonyms: [kite]}
+- {id: 612, name: kitten, synonyms: [kitten, kitty]}
+- {id: 613, name: kiwi_fruit, synonyms: [kiwi_fruit]}
+- {id: 614, name: knee_pad, synonyms: [knee_pad]}
+- {id: 615, name: knife, synonyms: [knife]}
+- {id: 616, name: knitting_needle, synonyms: [knitting_needle]}
+- {id: 617, name: knob, synonyms: [knob]}
+- {id: 618, name: knocker_(on_a_door), synonyms: [knocker_(on_a_door), doorknocker]}
+- {id: 619, name: koala, synonyms: [koala, koala_bear]}
+- {id: 620, name: lab_coat, synonyms: [lab_coat, laboratory_coat]}
+- {id: 621, name: ladder, synonyms: [ladder]}
+- {id: 622, name: ladle, synonyms: [ladle]}
+- {id: 623, name: ladybug, synonyms: [ladybug, ladybeetle, ladybird_beetle]}
+- {id: 624, name: lamb_(animal), synonyms: [lamb_(animal)]}
+- {id: 625, name: lamb-chop, synonyms: [lamb-chop, lambchop]}
+- {id: 626, name: lamp, synonyms: [lamp]}
+- {id: 627, name: lamppost, synonyms: [lamppost]}
+- {id: 628, name: lampshade, synonyms: [lampshade]}
+- {id: 629, name: lantern, synonyms: [lantern]}
+- {id: 630, name: lanyard, synonyms: [lanyard, laniard]}
+- {id: 631, name: laptop_computer, synonyms: [laptop_computer, notebook_computer]}
+- {id: 632, name: lasagna, synonyms: [lasagna, lasagne]}
+- {id: 633, name: latch, synonyms: [latch]}
+- {id: 634, name: lawn_mower, synonyms: [lawn_mower]}
+- {id: 635, name: leather, synonyms: [leather]}
+- {id: 636, name: legging_(clothing), synonyms: [legging_(clothing), leging_(clothing), leg_covering]}
+- {id: 637, name: Lego, synonyms: [Lego, Lego_set]}
+- {id: 638, name: legume, synonyms: [legume]}
+- {id: 639, name: lemon, synonyms: [lemon]}
+- {id: 640, name: lemonade, synonyms: [lemonade]}
+- {id: 641, name: lettuce, synonyms: [lettuce]}
+- {id: 642, name: license_plate, synonyms: [license_plate, numberplate]}
+- {id: 643, name: life_buoy, synonyms: [life_buoy, lifesaver, life_belt, life_ring]}
+- {id: 644, name: life_jacket, synonyms: [life_jacket, life_vest]}
+- {id: 645, name: lightbulb, synonyms: [lightbulb]}
+- {id: 646, name: lightning_rod, synonyms: [lightning_rod, lightning_conductor]}
+- {id: 647, name: lime, synonyms: [lime]}
+- {id: 648, name: limousine, synonyms: [limousine]}
+- {id: 649, name: lion, synonyms: [lion]}
+- {id: 650, name: lip_balm, synonyms: [lip_balm]}
+- {id: 651, name: liquor, synonyms: [liquor, spirits, hard_liquor, liqueur, cordial]}
+- {id: 652, name: lizard, synonyms: [lizard]}
+- {id: 653, name: log, synonyms: [log]}
+- {id: 654, name: lollipop, synonyms: [lollipop]}
+- {id: 655, name: speaker_(stero_equipment), synonyms: [speaker_(stero_equipment)]}
+- {id: 656, name: loveseat, synonyms: [loveseat]}
+- {id: 657, name: machine_gun, synonyms: [machine_gun]}
+- {id: 658, name: magazine, synonyms: [magazine]}
+- {id: 659, name: magnet, synonyms: [magnet]}
+- {id: 660, name: mail_slot, synonyms: [mail_slot]}
+- {id: 661, name: mailbox_(at_home), synonyms: [mailbox_(at_home), letter_box_(at_home)]}
+- {id: 662, name: mallard, synonyms: [mallard]}
+- {id: 663, name: mallet, synonyms: [mallet]}
+- {id: 664, name: mammoth, synonyms: [mammoth]}
+- {id: 665, name: manatee, synonyms: [manatee]}
+- {id: 666, name: mandarin_orange, synonyms: [mandarin_orange]}
+- {id: 667, name: manger, synonyms: [manger, trough]}
+- {id: 668, name: manhole, synonyms: [manhole]}
+- {id: 669, name: map, synonyms: [map]}
+- {id: 670, name: marker, synonyms: [marker]}
+- {id: 671, name: martini, synonyms: [martini]}
+- {id: 672, name: mascot, synonyms: [mascot]}
+- {id: 673, name: mashed_potato, synonyms: [mashed_potato]}
+- {id: 674, name: masher, synonyms: [masher]}
+- {id: 675, name: mask, synonyms: [mask, facemask]}
+- {id: 676, name: mast, synonyms: [mast]}
+- {id: 677, name: mat_(gym_equipment), synonyms: [mat_(gym_equipment), gym_mat]}
+- {id: 678, name: matchbox, synonyms: [matchbox]}
+- {id: 679, name: mattress, synonyms: [mattress]}
+- {id: 680, name: measuring_cup, synonyms: [measuring_cup]}
+- {id: 681, name: measuring_stick, synonyms: [measuring_stick, ruler_(measuring_stick), measuring_rod]}
+- {id: 682, name: meatball, synonyms: [meatball]}
+- {id: 683, name: medicine, synonyms: [medicine]}
+- {id: 684, name: melon, synonyms: [melon]}
+- {id: 685, name: microphone, synonyms: [microphone]}
+- {id: 686, name: microscope, synonyms: [microscope]}
+- {id: 687, name: microwave_oven, synonyms: [microwave_oven]}
+- {id: 688, name: milestone, synonyms: [milestone, milepost]}
+- {id: 689, name: milk, synonyms: [milk]}
+- {id: 690, name: milk_can, synonyms: [milk_can]}
+- {id: 691, name: milkshake, synonyms: [milkshake]}
+- {id: 692, name: minivan, synonyms: [minivan]}
+- {id: 693, name: mint_candy, synonyms: [mint_candy]}
+- {id: 694, name: mirror, synonyms: [mirror]}
+- {id: 695, name: mitten, synonyms: [mitten]}
+- {id: 696, name: mixer_(kitchen_tool), synonyms: [mixer_(kitchen_tool), stand_mixer]}
+- {id: 697, name: money, synonyms: [money]}
+- {id: 698, name: monitor_(computer_equipment) computer_monitor, synonyms: [monitor_(computer_equipment) computer_monitor]}
+- {id: 699, name: monkey, synonyms: [monkey]}
+- {id: 700, name: motor, synonyms: [motor]}
+- {id: 701, name: motor_scooter, synonyms: [motor_scooter, scooter]}
+- {id: 702, name: motor_vehicle, synonyms: [motor_vehicle, automotive_vehicle]}
+- {id: 703, name: motorcycle, synonyms: [motorcycle]}
+- {id: 704, name: mound_(baseball), synonyms: [mound_(baseball), pitcher's_mound]}
+- {id: 705, name: mouse_(computer_equipment), synonyms: [mouse_(computer_equipment), computer_mouse]}
+- {id: 706, name: mousepad, synonyms: [mousepad]}
+- {id: 707, name: muffin, synonyms: [muffin]}
+- {id: 708, name: mug, synonyms: [mug]}
+- {id: 709, name: mushroom, synonyms: [mushroom]}
+- {id: 710, name: music_stool, synonyms: [music_stool, piano_stool]}
+- {id: 711, name: musical_instrument, synonyms: [musical_instrument, instrument_(musical)]}
+- {id: 712, name: nailfile, synonyms: [nailfile]}
+- {id: 713, name: napkin, synonyms: [napkin, table_napkin, serviette]}
+- {id: 714, name: neckerchief, synonyms: [neckerchief]}
+- {id: 715, name: necklace, synonyms: [necklace]}
+- {id: 716, name: necktie, synonyms: [necktie, tie_(necktie)]}
+- {id: 717, name: needle, synonyms: [needle]}
+- {id: 718, name: nest, synonyms: [nest]}
+- {id: 719, name: newspaper, synonyms: [newspaper, paper_(newspaper)]}
+- {id: 720, name: newsstand, synonyms: [newsstand]}
+- {id: 721, name: nightshirt, synonyms: [nightshirt, nightwear, sleepwear, nightclothes]}
+- {id: 722, name: nosebag_(for_animals), synonyms: [nosebag_(for_animals), feedbag]}
+- {id: 723, name: noseband_(for_animals), synonyms: [noseband_(for_animals), nosepiece_(for_animals)]}
+- {id: 724, name: notebook, synonyms: [notebook]}
+- {id: 725, name: notepad, synonyms: [notepad]}
+- {id: 726, name: nut, synonyms: [nut]}
+- {id: 727, name: nutcracker, synonyms: [nutcracker]}
+- {id: 728, name: oar, synonyms: [oar]}
+- {id: 729, name: octopus_(food), synonyms: [octopus_(food)]}
+- {id: 730, name: octopus_(animal), synonyms: [octopus_(animal)]}
+- {id: 731, name: oil_lamp, synonyms: [oil_lamp, kerosene_lamp, kerosine_lamp]}
+- {id: 732, name: olive_oil, synonyms: [olive_oil]}
+- {id: 733, name: omelet, synonyms: [omelet, omelette]}
+- {id: 734, name: onion, synonyms: [onion]}
+- {id: 735, name: orange_(fruit), synonyms: [orange_(fruit)]}
+- {id: 736, name: orange_juice, synonyms: [orange_juice]}
+- {id: 737, name: ostrich, synonyms: [ostrich]}
+- {id: 738, name: ottoman, synonyms: [ottoman, pouf, pouffe, hassock]}
+- {id: 739, name: oven, synonyms: [oven]}
+- {id: 740, name: overalls_(clothing), synonyms: [overalls_(clothing)]}
+- {id: 741, name: owl, synonyms: [owl]}
+- {id: 742, name: packet, synonyms: [packet]}
+- {id: 743, name: inkpad, synonyms: [inkpad, inking_pad, stamp_pad]}
+- {id: 744, name: pad, synonyms: [pad]}
+- {id: 745, name: paddle, synonyms: [paddle, boat_paddle]}
+- {id: 746, name: padlock, synonyms: [padlock]}
+- {id: 747, name: paintbrush, synonyms: [paintbrush]}
+- {id: 748, name: painting, synonyms: [painting]}
+- {id: 749, name: pajamas, synonyms: [pajamas, pyjamas]}
+- {id: 750, name: palette, synonyms: [palette, pallet]}
+- {id: 751, name: pan_(for_cooking), synonyms: [pan_(for_cooking), cooking_pan]}
+- {id: 752, name: pan_(metal_container), synonyms: [pan_(metal_container)]}
+- {id: 753, name: pancake, synonyms: [pancake]}
+- {id: 754, name: pantyhose, synonyms: [pantyhose]}
+- {id: 755, name: papaya, synonyms: [papaya]}
+- {id: 756, name: paper_plate, synonyms: [paper_plate]}
+- {id: 757, name: paper_towel, synonyms: [paper_towel]}
+- {id: 758, name: paperback_book, synonyms: [paperback_book, paper-back_book, softback_book, soft-cover_book]}
+- {id: 759, name: paperweight, synonyms: [paperweight]}
+- {id: 760, name: parachute, synonyms: [parachute]}
+- {id: 761, name: parakeet, synonyms: [parakeet, parrakeet, parroket, paraquet, paroquet, parroquet]}
+- {id: 762, name: parasail_(sports), synonyms: [parasail_(sports)]}
+- {id: 763, name: parasol, synonyms: [parasol, sunshade]}
+- {id: 764, name: parchment, synonyms: [parchment]}
+- {id: 765, name: parka, synonyms: [parka, anorak]}
+- {id: 766, name: parking_meter, synonyms: [parking_meter]}
+- {id: 767, name: parrot, synonyms: [parrot]}
+- {id: 768, name: passenger_car_(part_of_a_train), synonyms: [passenger_car_(part_of_a_train), coach_(part_of_a_train)]}
+- {id: 769, name: passenger_ship, synonyms: [passenger_ship]}
+- {id: 770, name: passport, synonyms: [passport]}
+- {id: 771, name: pastry, synonyms: [pastry]}
+- {id: 772, name: patty_(food), synonyms: [patty_(food)]}
+- {id: 773, name: pea_(food), synonyms: [pea_(food)]}
+- {id: 774, name: peach, synonyms: [peach]}
+- {id: 775, name: peanut_butter, synonyms: [peanut_butter]}
+- {id: 776, name: pear, synonyms: [pear]}
+- {id: 777, name: peeler_(tool_for_fruit_and_vegetables), synonyms: [peeler_(tool_for_fruit_and_vegetables)]}
+- {id: 778, name: wooden_leg, synonyms: [wooden_leg, pegleg]}
+- {id: 779, name: pegboard, synonyms: [pegboard]}
+- {id: 780, name: pelican, synonyms: [pelican]}
+- {id: 781, name: pen, synonyms: [pen]}
+- {id: 782, name: pencil, synonyms: [pencil]}
+- {id: 783, name: pencil_box, synonyms: [pencil_box, pencil_case]}
+- {id: 784, name: pencil_sharpener, synonyms: [pencil_sharpener]}
+- {id: 785, name: pendulum, synonyms: [pendulum]}
+- {id: 786, name: penguin, synonyms: [penguin]}
+- {id: 787, name: pennant, synonyms: [pennant]}
+- {id: 788, name: penny_(coin), synonyms: [penny_(coin)]}
+- {id: 789, name: pepper, synonyms: [pepper, peppercorn]}
+- {id: 790, name: pepper_mill, synonyms: [pepper_mill, pepper_grinder]}
+- {id: 791, name: perfume, synonyms: [perfume]}
+- {id: 792, name: persimmon, synonyms: [persimmon]}
+- {id: 793, name: person, synonyms: [person, baby, child, boy, girl, man, woman, human]}
+- {id: 794, name: pet, synonyms: [pet]}
+- {id: 795, name: pew_(church_bench), synonyms: [pew_(church_bench), church_bench]}
+- {id: 796, name: phonebook, synonyms: [phonebook, telephone_book, telephone_directory]}
+- {id: 797, name: phonograph_record, synonyms: [phonograph_record, phonograph_recording, record_(phonograph_recording)]}
+- {id: 798, name: piano, synonyms: [piano]}
+- {id: 799, name: pickle, synonyms: [pickle]}
+- {id: 800, name: pickup_truck, synonyms: [pickup_truck]}
+- {id: 801, name: pie, synonyms: [pie]}
+- {id: 802, name: pigeon, synonyms: [pigeon]}
+- {id: 803, name: piggy_bank, synonyms: [piggy_bank, penny_bank]}
+- {id: 804, name: pillow, synonyms: [pillow]}
+- {id: 805, name: pin_(non_jewelry), synonyms: [pin_(non_jewelry)]}
+- {id: 806, name: pineapple, synonyms: [pineapple]}
+- {id: 807, name: pinecone, synonyms: [pinecone]}
+- {id: 808, name: ping-pong_ball, synonyms: [ping-pong_ball]}
+- {id: 809, name: pinwheel, synonyms: [pinwheel]}
+- {id: 810, name: tobacco_pipe, synonyms: [tobacco_pipe]}
+- {id: 811, name: pipe, synonyms: [pipe, piping]}
+- {id: 812, name: pistol, synonyms: [pistol, handgun]}
+- {id: 813, name: pita_(bread), synonyms: [pita_(bread), pocket_bread]}
+- {id: 814, name: pitcher_(vessel_for_liquid), synonyms: [pitcher_(vessel_for_liquid), ewer]}
+- {id: 815, name: pitchfork, synonyms: [pitchfork]}
+- {id: 816, name: pizza, synonyms: [pizza]}
+- {id: 817, name: place_mat, synonyms: [place_mat]}
+- {id: 818, name: plate, synonyms: [plate]}
+- {id: 819, name: platter, synonyms: [platter]}
+- {id: 820, name: playpen, synonyms: [playpen]}
+- {id: 821, name: pliers, synonyms: [pliers, plyers]}
+- {id: 822, name: plow_(farm_equipment), synonyms: [plow_(farm_equipment), plough_(farm_equipment)]}
+- {id: 823, name: plume, synonyms: [plume]}
+- {id: 824, name: pocket_watch, synonyms: [pocket_watch]}
+- {id: 825, name: pocketknife, synonyms: [pocketknife]}
+- {id: 826, name: poker_(fire_stirring_tool), synonyms: [poker_(fire_stirring_tool), stove_poker, fire_hook]}
+- {id: 827, name: pole, synonyms: [pole, post]}
+- {id: 828, name: polo_shirt, synonyms: [polo_shirt, sport_shirt]}
+- {id: 829, name: poncho, synonyms: [poncho]}
+- {id: 830, name: pony, synonyms: [pony]}
+- {id: 831, name: pool_table, synonyms: [pool_table, billiard_table, snooker_table]}
+- {id: 832, name: pop_(soda), synonyms: [pop_(soda), soda_(pop), tonic, soft_drink]}
+- {id: 833, name: postbox_(public), synonyms: [postbox_(public), mailbox_(public)]}
+- {id: 834, name: postcard, synonyms: [postcard, postal_card, mailing-card]}
+- {id: 835, name: poster, synonyms: [poster, placard]}
+- {id: 836, name: pot, synonyms: [pot]}
+- {id: 837, name: flowerpot, synonyms: [flowerpot]}
+- {id: 838, name: potato, synonyms: [potato]}
+- {id: 839, name: potholder, synonyms: [potholder]}
+- {id: 840, name: pottery, synonyms: [pottery, clayware]}
+- {id: 841, name: pouch, synonyms: [pouch]}
+- {id: 842, name: power_shovel, synonyms: [power_shovel, excavator, digger]}
+- {id: 843, name: prawn, synonyms: [prawn, shrimp]}
+- {id: 844, name: pretzel, synonyms: [pretzel]}
+- {id: 845, name: printer, synonyms: [printer, printing_machine]}
+- {id: 846, name: projectile_(weapon), synonyms: [projectile_(weapon), missile]}
+- {id: 847, name: projector, synonyms: [projector]}
+- {id: 848, name: propeller, synonyms: [propeller, propellor]}
+- {id: 849, name: prune, synonyms: [prune]}
+- {id: 850, name: pudding, synonyms: [pudding]}
+- {id: 851, name: puffer_(fish), synonyms: [puffer_(fish), pufferfish, blowfish, globefish]}
+- {id: 852, name: puffin, synonyms: [puffin]}
+- {id: 853, name: pug-dog, synonyms: [pug-dog]}
+- {id: 854, name: pumpkin, synonyms: [pumpkin]}
+- {id: 855, name: puncher, synonyms: [puncher]}
+- {id: 856, name: puppet, synonyms: [puppet, marionette]}
+- {id: 857, name: puppy, synonyms: [puppy]}
+- {id: 858, name: quesadilla, synonyms: [quesadilla]}
+- {id: 859, name: quiche, synonyms: [quiche]}
+- {id: 860, name: quilt, synonyms: [quilt, comforter]}
+- {id: 861, name: rabbit, synonyms: [rabbit]}
+- {id: 862, name: race_car, synonyms: [race_car, racing_car]}
+- {id: 863, name: racket, synonyms: [racket, racquet]}
+- {id: 864, name: radar, synonyms: [radar]}
+- {id: 865, name: radiator, synonyms: [radiator]}
+- {id: 866, name: radio_receiver, synonyms: [radio_receiver, radio_set, radio, tuner_(radio)]}
+- {id: 867, name: radish, synonyms: [radish, daikon]}
+- {id: 868, name: raft, synonyms: [raft]}
+- {id: 869, name: rag_doll, synonyms: [rag_doll]}
+- {id: 870, name: raincoat, synonyms: [raincoat, waterproof_jacket]}
+- {id: 871, name: ram_(animal), synonyms: [ram_(animal)]}
+- {id: 872, name: raspberry, synonyms: [raspberry]}
+- {id: 873, name: rat, synonyms: [rat]}
+- {id: 874, name: razorblade, synonyms: [razorblade]}
+- {id: 875, name: reamer_(juicer), synonyms: [reamer_(juicer), juicer, juice_reamer]}
+- {id: 876, name: rearview_mirror, synonyms: [rearview_mirror]}
+- {id: 877, name: receipt, synonyms: [receipt]}
+- {id: 878, name: recliner, synonyms: [recliner, reclining_chair, lounger_(chair)]}
+- {id: 879, name: record_player, synonyms: [record_player, phonograph_(record_player), turntable]}
+- {id: 880, name: reflector, synonyms: [reflector]}
+- {id: 881, name: remote_control, synonyms: [remote_control]}
+- {id: 882, name: rhinoceros, synonyms: [rhinoceros]}
+- {id: 883, name: rib_(food), synonyms: [rib_(food)]}
+- {id: 884, name: rifle, synonyms: [rifle]}
+- {id: 885, name: ring, synonyms: [ring]}
+- {id: 886, name: river_boat, synonyms: [river_boat]}
+- {id: 887, name: road_map, synonyms: [road_map]}
+- {id: 888, name: robe, synonyms: [robe]}
+- {id: 889, name: rocking_chair, synonyms: [rocking_chair]}
+- {id: 890, name: rodent, synonyms: [rodent]}
+- {id: 891, name: roller_skate, synonyms: [roller_skate]}
+- {id: 892, name: Rollerblade, synonyms: [Rollerblade]}
+- {id: 893, name: rolling_pin, synonyms: [rolling_pin]}
+- {id: 894, name: root_beer, synonyms: [root_beer]}
+- {id: 895, name: router_(computer_equipment), synonyms: [router_(computer_equipment)]}
+- {id: 896, name: rubber_band, synonyms: [rubber_band, elastic_band]}
+- {id: 897, name: runner_(carpet), synonyms: [runner_(carpet)]}
+- {id: 898, name: plastic_bag, synonyms: [plastic_bag, paper_bag]}
+- {id: 899, name: saddle_(on_an_animal), synonyms: [saddle_(on_an_animal)]}
+- {id: 900, name: saddle_blanket, synonyms: [saddle_blanket, saddlecloth, horse_blanket]}
+- {id: 901, name: saddlebag, synonyms: [saddlebag]}
+- {id: 902, name: safety_pin, synonyms: [safety_pin]}
+- {id: 903, name: sail, synonyms: [sail]}
+- {id: 904, name: salad, synonyms: [salad]}
+- {id: 905, name: salad_plate, synonyms: [salad_plate, salad_bowl]}
+- {id: 906, name: salami, synonyms: [salami]}
+- {id: 907, name: salmon_(fish), synonyms: [salmon_(fish)]}
+- {id: 908, name: salmon_(food), synonyms: [salmon_(food)]}
+- {id: 909, name: salsa, synonyms: [salsa]}
+- {id: 910, name: saltshaker, synonyms: [saltshaker]}
+- {id: 911, name: sandal_(type_of_shoe), synonyms: [sandal_(type_of_shoe)]}
+- {id: 912, name: sandwich, synonyms: [sandwich]}
+- {id: 913, name: satchel, synonyms: [satchel]}
+- {id: 914, name: saucepan, synonyms: [saucepan]}
+- {id: 915, name: saucer, synonyms: [saucer]}
+- {id: 916, name: sausage, synonyms: [sausage]}
+- {id: 917, name: sawhorse, synonyms: [sawhorse, sawbuck]}
+- {id: 918, name: saxophone, synonyms: [saxophone]}
+- {id: 919, name: scale_(measuring_instrument), synonyms: [scale_(measuring_instrument)]}
+- {id: 920, name: scarecrow, synonyms: [scarecrow, strawman]}
+- {id: 921, name: scarf, synonyms: [scarf]}
+- {id: 922, name: school_bus, synonyms: [school_bus]}
+- {id: 923, name: scissors, synonyms: [scissors]}
+- {id: 924, name: scoreboard, synonyms: [scoreboard]}
+- {id: 925, name: scraper, synonyms: [scraper]}
+- {id: 926, name: screwdriver, synonyms: [screwdriver]}
+- {id: 927, name: scrubbing_brush, synonyms: [scrubbing_brush]}
+- {id: 928, name: sculpture, synonyms: [sculpture]}
+- {id: 929, name: seabird, synonyms: [seabird, seafowl]}
+- {id: 930, name: seahorse, synonyms: [seahorse]}
+- {id: 931, name: seaplane, synonyms: [seaplane, hydroplane]}
+- {id: 932, name: seashell, synonyms: [seashell]}
+- {id: 933, name: sewing_machine, synonyms: [sewing_machine]}
+- {id: 934, name: shaker, synonyms: [shaker]}
+- {id: 935, name: shampoo, synonyms: [shampoo]}
+- {id: 936, name: shark, synonyms: [shark]}
+- {id: 937, name: sharpener, synonyms: [sharpener]}
+- {id: 938, name: Sharpie, synonyms: [Sharpie]}
+- {id: 939, name: shaver_(electric), synonyms: [shaver_(electric), electric_shaver, electric_razor]}
+- {id: 940, name: shaving_cream, synonyms: [shaving_cream, shaving_soap]}
+- {id: 941, name: shawl, synonyms: [shawl]}
+- {id: 942, name: shears, synonyms: [shears]}
+- {id: 943, name: sheep, synonyms: [sheep]}
+- {id: 944, name: shepherd_dog, synonyms: [shepherd_dog, sheepdog]}
+- {id: 945, name: sherbert, synonyms: [sherbert, sherbet]}
+- {id: 946, name: shield, synonyms: [shield]}
+- {id: 947, name: shirt, synonyms: [shirt]}
+- {id: 948, name: shoe, synonyms: [shoe, sneaker_(type_of_shoe), tennis_shoe]}
+- {id: 949, name: shopping_bag, synonyms: [shopping_bag]}
+- {id: 950, name: shopping_cart, synonyms: [shopping_cart]}
+- {id: 951, name: short_pants, synonyms: [short_pants, shorts_(clothing), trunks_(clothing)]}
+- {id: 952, name: shot_glass, synonyms: [shot_glass]}
+- {id: 953, name: shoulder_bag, synonyms: [shoulder_bag]}
+- {id: 954, name: shovel, synonyms: [shovel]}
+- {id: 955, name: shower_head, synonyms: [shower_head]}
+- {id: 956, name: shower_cap, synonyms: [shower_cap]}
+- {id: 957, name: shower_curtain, synonyms: [shower_curtain]}
+- {id: 958, name: shredder_(for_paper), synonyms: [shredder_(for_paper)]}
+- {id: 959, name: signboard, synonyms: [signboard]}
+- {id: 960, name: silo, synonyms: [silo]}
+- {id: 961, name: sink, synonyms: [sink]}
+- {id: 962, name: skateboard, synonyms: [skateboard]}
+- {id: 963, name: skewer, synonyms: [skewer]}
+- {id: 964, name: ski, synonyms: [ski]}
+- {id: 965, name: ski_boot, synonyms: [ski_boot]}
+- {id: 966, name: ski_parka, synonyms: [ski_parka, ski_jacket]}
+- {id: 967, name: ski_pole, synonyms: [ski_pole]}
+- {id: 968, name: skirt, synonyms: [skirt]}
+- {id: 969, name: skullcap, synonyms: [skullcap]}
+- {id: 970, name: sled, synonyms: [sled, sledge, sleigh]}
+- {id: 971, name: sleeping_bag, synonyms: [sleeping_bag]}
+- {id: 972, name: sling_(bandage), synonyms: [sling_(bandage), triangular_bandage]}
+- {id: 973, name: slipper_(footwear), synonyms: [slipper_(footwear), carpet_slipper_(footwear)]}
+- {id: 974, name: smoothie, synonyms: [smoothie]}
+- {id: 975, name: snake, synonyms: [snake, serpent]}
+- {id: 976, name: snowboard, synonyms: [snowboard]}
+- {id: 977, name: snowman, synonyms: [snowman]}
+- {id: 978, name: snowmobile, synonyms: [snowmobile]}
+- {id: 979, name: soap, synonyms: [soap]}
+- {id: 980, name: soccer_ball, synonyms: [soccer_ball]}
+- {id: 981, name: sock, synonyms: [sock]}
+- {id: 982, name: sofa, synonyms: [sofa, couch, lounge]}
+- {id: 983, name: softball, synonyms: [softball]}
+- {id: 984, name: solar_array, synonyms: [solar_array, solar_battery, solar_panel]}
+- {id: 985, name: sombrero, synonyms: [sombrero]}
+- {id: 986, name: soup, synonyms: [soup]}
+- {id: 987, name: soup_bowl, synonyms: [soup_bowl]}
+- {id: 988, name: soupspoon, synonyms: [soupspoon]}
+- {id: 989, name: sour_cream, synonyms: [sour_cream, soured_cream]}
+- {id: 990, name: soya_milk, synonyms: [soya_milk, soybean_milk, soymilk]}
+- {id: 991, name: space_shuttle, synonyms: [space_shuttle]}
+- {id: 992, name: sparkler_(fireworks), synonyms: [sparkler_(fireworks)]}
+- {id: 993, name: spatula, synonyms: [spatula]}
+- {id: 994, name: spear, synonyms: [spear, lance]}
+- {id: 995, name: spectacles, synonyms: [spectacles, specs, eyeglasses, glasses]}
+- {id: 996, name: spice_rack, synonyms: [spice_rack]}
+- {id: 997, name: spider, synonyms: [spider]}
+- {id: 998, name: crawfish, synonyms: [crawfish, crayfish]}
+- {id: 999, name: sponge, synonyms: [sponge]}
+- {id: 1000, name: spoon, synonyms: [spoon]}
+- {id: 1001, name: sportswear, synonyms: [sportswear, athletic_wear, activewear]}
+- {id: 1002, name: spotlight, synonyms: [spotlight]}
+- {id: 1003, name: squid_(food), synonyms: [squid_(food), calamari, calamary]}
+- {id: 1004, name: squirrel, synonyms: [squirrel]}
+- {id: 1005, name: stagecoach, synonyms: [stagecoach]}
+- {id: 1006, name: stapler_(stapling_machine), synonyms: [stapler_(stapling_machine)]}
+- {id: 1007, name: starfish, synonyms: [starfish, sea_star]}
+- {id: 1008, name: statue_(sculpture), synonyms: [statue_(sculpture)]}
+- {id: 1009, name: steak_(food), synonyms: [steak_(food)]}
+- {id: 1010, name: steak_knife, synonyms: [steak_knife]}
+- {id: 1011, name: steering_wheel, synonyms: [steering_wheel]}
+- {id: 1012, name: stepladder, synonyms: [stepladder]}
+- {id: 1013, name: step_stool, synonyms: [step_stool]}
+- {id: 1014, name: stereo_(sound_system), synonyms: [stereo_(sound_system)]}
+- {id: 1015, name: stew, synonyms: [stew]}
+- {id: 1016, name: stirrer, synonyms: [stirrer]}
+- {id: 1017, name: stirrup, synonyms: [stirrup]}
+- {id: 1018, name: stool, synonyms: [stool]}
+- {id: 1019, name: stop_sign, synonyms: [stop_sign]}
+- {id: 1020, name: brake_light, synonyms: [brake_light]}
+- {id: 1021, name: stove, synonyms: [stove, kitchen_stove, range_(kitchen_appliance), kitchen_range, cooking_stove]}
+- {id: 1022, name: strainer, synonyms: [strainer]}
+- {id: 1023, name: strap, synonyms: [strap]}
+- {id: 1024, name: straw_(for_drinking), synonyms: [straw_(for_drinking), drinking_straw]}
+- {id: 1025, name: strawberry, synonyms: [strawberry]}
+- {id: 1026, name: street_sign, synonyms: [street_sign]}
+- {id: 1027, name: streetlight, synonyms: [streetlight, street_lamp]}
+- {id: 1028, name: string_cheese, synonyms: [string_cheese]}
+- {id: 1029, name: stylus, synonyms: [stylus]}
+- {id: 1030, name: subwoofer, synonyms: [subwoofer]}
+- {id: 1031, name: sugar_bowl, synonyms: [sugar_bowl]}
+- {id: 1032, name: sugarcane_(plant), synonyms: [sugarcane_(plant)]}
+- {id: 1033, name: suit_(clothing), synonyms: [suit_(clothing)]}
+- {id: 1034, name: sunflower, synonyms: [sunflower]}
+- {id: 1035, name: sunglasses, synonyms: [sunglasses]}
+- {id: 1036, name: sunhat, synonyms: [sunhat]}
+- {id: 1037, name: surfboard, synonyms: [surfboard]}
+- {id: 1038, name: sushi, synonyms: [sushi]}
+- {id: 1039, name: mop, synonyms: [mop]}
+- {id: 1040, name: sweat_pants, synonyms: [sweat_pants]}
+- {id: 1041, name: sweatband, synonyms: [sweatband]}
+- {id: 1042, name: sweater, synonyms: [sweater]}
+- {id: 1043, name: sweatshirt, synonyms: [sweatshirt]}
+- {id: 1044, name: sweet_potato, synonyms: [sweet_potato]}
+- {id: 1045, name: swimsuit, synonyms: [swimsuit, swimwear, bathing_suit, swimming_costume, bathing_costume, swimming_trunks, bathing_trunks]}
+- {id: 1046, name: sword, synonyms: [sword]}
+- {id: 1047, name: syringe, synonyms: [syringe]}
+- {id: 1048, name: Tabasco_sauce, synonyms: [Tabasco_sauce]}
+- {id: 1049, name: table-tennis_table, synonyms: [table-tennis_table, ping-pong_table]}
+- {id: 1050, name: table, synonyms: [table]}
+- {id: 1051, name: table_lamp, synonyms: [table_lamp]}
+- {id: 1052, name: tablecloth, synonyms: [tablecloth]}
+- {id: 1053, name: tachometer, synonyms: [tachometer]}
+- {id: 1054, name: taco, synonyms: [taco]}
+- {id: 1055, name: tag, synonyms: [tag]}
+- {id: 1056, name: taillight, synonyms: [taillight, rear_light]}
+- {id: 1057, name: tambourine, synonyms: [tambourine]}
+- {id: 1058, name: army_tank, synonyms: [army_tank, armored_combat_vehicle, armoured_combat_vehicle]}
+- {id: 1059, name: tank_(storage_vessel), synonyms: [tank_(storage_vessel), storage_tank]}
+- {id: 1060, name: tank_top_(clothing), synonyms: [tank_top_(clothing)]}
+- {id: 1061, name: tape_(sticky_cloth_or_paper), synonyms: [tape_(sticky_cloth_or_paper)]}
+- {id: 1062, name: tape_measure, synonyms: [tape_measure, measuring_tape]}
+- {id: 1063, name: tapestry, synonyms: [tapestry]}
+- {id: 1064, name: tarp, synonyms: [tarp]}
+- {id: 1065, name: tartan, synonyms: [tartan, plaid]}
+- {id: 1066, name: tassel, synonyms: [tassel]}
+- {id: 1067, name: tea_bag, synonyms: [tea_bag]}
+- {id: 1068, name: teacup, synonyms: [teacup]}
+- {id: 1069, name: teakettle, synonyms: [teakettle]}
+- {id: 1070, name: teapot, synonyms: [teapot]}
+- {id: 1071, name: teddy_bear, synonyms: [teddy_bear]}
+- {id: 1072, name: telephone, synonyms: [telephone, phone, telephone_set]}
+- {id: 1073, name: telephone_booth, synonyms: [telephone_booth, phone_booth, call_box, telephone_box, telephone_kiosk]}
+- {id: 1074, name: telephone_pole, synonyms: [telephone_pole, telegraph_pole, telegraph_post]}
+- {id: 1075, name: telephoto_lens, synonyms: [telephoto_lens, zoom_lens]}
+- {id: 1076, name: television_camera, synonyms: [television_camera, tv_camera]}
+- {id: 1077, name: television_set, synonyms: [television_set, tv, tv_set]}
+- {id: 1078, name: tennis_ball, synonyms: [tennis_ball]}
+- {id: 1079, name: tennis_racket, synonyms: [tennis_racket]}
+- {id: 1080, name: tequila, synonyms: [tequila]}
+- {id: 1081, name: thermometer, synonyms: [thermometer]}
+- {id: 1082, name: thermos_bottle, synonyms: [thermos_bottle]}
+- {id: 1083, name: thermostat, synonyms: [thermostat]}
+- {id: 1084, name: thimble, synonyms: [thimble]}
+- {id: 1085, name: thread, synonyms: [thread, yarn]}
+- {id: 1086, name: thumbtack, synonyms: [thumbtack, drawing_pin, pushpin]}
+- {id: 1087, name: tiara, synonyms: [tiara]}
+- {id: 1088, name: tiger, synonyms: [tiger]}
+- {id: 1089, name: tights_(clothing), synonyms: [tights_(clothing), leotards]}
+- {id: 1090, name: timer, synonyms: [timer, stopwatch]}
+- {id: 1091, name: tinfoil, synonyms: [tinfoil]}
+- {id: 1092, name: tinsel, synonyms: [tinsel]}
+- {id: 1093, name: tissue_paper, synonyms: [tissue_paper]}
+- {id: 1094, name: toast_(food), synonyms: [toast_(food)]}
+- {id: 1095, name: toaster, synonyms: [toaster]}
+- {id: 1096, name: toaster_oven, synonyms: [toaster_oven]}
+- {id: 1097, name: toilet, synonyms: [toilet]}
+- {id: 1098, name: toilet_tissue, synonyms: [toilet_tissue, toilet_paper, bathroom_tissue]}
+- {id: 1099, name: tomato, synonyms: [tomato]}
+- {id: 1100, name: tongs, synonyms: [tongs]}
+- {id: 1101, name: toolbox, synonyms: [toolbox]}
+- {id: 1102, name: toothbrush, synonyms: [toothbrush]}
+- {id: 1103, name: toothpaste, synonyms: [toothpaste]}
+- {id: 1104, name: toothpick, synonyms: [toothpick]}
+- {id: 1105, name: cover, synonyms: [cover]}
+- {id: 1106, name: tortilla, synonyms: [tortilla]}
+- {id: 1107, name: tow_truck, synonyms: [tow_truck]}
+- {id: 1108, name: towel, synonyms: [towel]}
+- {id: 1109, name: towel_rack, synonyms: [towel_rack, towel_rail, towel_bar]}
+- {id: 1110, name: toy, synonyms: [toy]}
+- {id: 1111, name: tractor_(farm_equipment), synonyms: [tractor_(farm_equipment)]}
+- {id: 1112, name: traffic_light, synonyms: [traffic_light]}
+- {id: 1113, name: dirt_bike, synonyms: [dirt_bike]}
+- {id: 1114, name: trailer_truck, synonyms: [trailer_truck, tractor_trailer, trucking_rig, articulated_lorry, semi_truck]}
+- {id: 1115, name: train_(railroad_vehicle), synonyms: [train_(railroad_vehicle), railroad_train]}
+- {id: 1116, name: trampoline, synonyms: [trampoline]}
+- {id: 1117, name: tray, synonyms: [tray]}
+- {id: 1118, name: trench_coat, synonyms: [trench_coat]}
+- {id: 1119, name: triangle_(musical_instrument), synonyms: [triangle_(musical_instrument)]}
+- {id: 1120, name: tricycle, synonyms: [tricycle]}
+- {id: 1121, name: tripod, synonyms: [tripod]}
+- {id: 1122, name: trousers, synonyms: [trousers, pants_(clothing)]}
+- {id: 1123, name: truck, synonyms: [truck]}
+- {id: 1124, name: truffle_(chocolate), synonyms: [truffle_(chocolate), chocolate_truffle]}
+- {id: 1125, name: trunk, synonyms: [trunk]}
+- {id: 1126, name: vat, synonyms: [vat]}
+- {id: 1127, name: turban, synonyms: [turban]}
+- {id: 1128, name: turkey_(food), synonyms: [turkey_(food)]}
+- {id: 1129, name: turnip, synonyms: [turnip]}
+- {id: 1130, name: turtle, synonyms: [turtle]}
+- {id: 1131, name: turtleneck_(clothing), synonyms: [turtleneck_(clothing), polo-neck]}
+- {id: 1132, name: typewriter, synonyms: [typewriter]}
+- {id: 1133, name: umbrella, synonyms: [umbrella]}
+- {id: 1134, name: underwear, synonyms: [underwear, underclothes, underclothing, underpants]}
+- {id: 1135, name: unicycle, synonyms: [unicycle]}
+- {id: 1136, name: urinal, synonyms: [urinal]}
+- {id: 1137, name: urn, synonyms: [urn]}
+- {id: 1138, name: vacuum_cleaner, synonyms: [vacuum_cleaner]}
+- {id: 1139, name: vase, synonyms: [vase]}
+- {id: 1140, name: vending_machine, synonyms: [vending_machine]}
+- {id: 1141, name: vent, synonyms: [vent, blowhole, air_vent]}
+- {id: 1142, name: vest, synonyms: [vest, waistcoat]}
+- {id: 1143, name: videotape, synonyms: [videotape]}
+- {id: 1144, name: vinegar, synonyms: [vinegar]}
+- {id: 1145, name: violin, synonyms: [violin, fiddle]}
+- {id: 1146, name: vodka, synonyms: [vodka]}
+- {id: 1147, name: volleyball, synonyms: [volleyball]}
+- {id: 1148, name: vulture, synonyms: [vulture]}
+- {id: 1149, name: waffle, synonyms: [waffle]}
+- {id: 1150, name: waffle_iron, synonyms: [waffle_iron]}
+- {id: 1151, name: wagon, synonyms: [wagon]}
+- {id: 1152, name: wagon_wheel, synonyms: [wagon_wheel]}
+- {id: 1153, name: walking_stick, synonyms: [walking_stick]}
+- {id: 1154, name: wall_clock, synonyms: [wall_clock]}
+- {id: 1155, name: wall_socket, synonyms: [wall_socket, wall_plug, electric_outlet, electrical_outlet, outlet, electric_receptacle]}
+- {id: 1156, name: wallet, synonyms: [wallet, billfold]}
+- {id: 1157, name: walrus, synonyms: [walrus]}
+- {id: 1158, name: wardrobe, synonyms: [wardrobe]}
+- {id: 1159, name: washbasin, synonyms: [washbasin, basin_(for_washing), washbowl, washstand, handbasin]}
+- {id: 1160, name: automatic_washer, synonyms: [automatic_washer, washing_machine]}
+- {id: 1161, name: watch, synonyms: [watch, wristwatch]}
+- {id: 1162, name: water_bottle, synonyms: [water_bottle]}
+- {id: 1163, name: water_cooler, synonyms: [water_cooler]}
+- {id: 1164, name: water_faucet, synonyms: [water_faucet, water_tap, tap_(water_faucet)]}
+- {id: 1165, name: water_heater, synonyms: [water_heater, hot-water_heater]}
+- {id: 1166, name: water_jug, synonyms: [water_jug]}
+- {id: 1167, name: water_gun, synonyms: [water_gun, squirt_gun]}
+- {id: 1168, name: water_scooter, synonyms: [water_scooter, sea_scooter, jet_ski]}
+- {id: 1169, name: water_ski, synonyms: [water_ski]}
+- {id: 1170, name: water_tower, synonyms: [water_tower]}
+- {id: 1171, name: watering_can, synonyms: [watering_can]}
+- {id: 1172, name: watermelon, synonyms: [watermelon]}
+- {id: 1173, name: weathervane, synonyms: [weathervane, vane_(weathervane), wind_vane]}
+- {id: 1174, name: webcam, synonyms: [webcam]}
+- {id: 1175, name: wedding_cake, synonyms: [wedding_cake, bridecake]}
+- {id: 1176, name: wedding_ring, synonyms: [wedding_ring, wedding_band]}
+- {id: 1177, name: wet_suit, synonyms: [wet_suit]}
+- {id: 1178, name: wheel, synonyms: [wheel]}
+- {id: 1179, name: wheelchair, synonyms: [wheelchair]}
+- {id: 1180, name: whipped_cream, synonyms: [whipped_cream]}
+- {id: 1181, name: whistle, synonyms: [whistle]}
+- {id: 1182, name: wig, synonyms: [wig]}
+- {id: 1183, name: wind_chime, synonyms: [wind_chime]}
+- {id: 1184, name: windmill, synonyms: [windmill]}
+- {id: 1185, name: window_box_(for_plants), synonyms: [window_box_(for_plants)]}
+- {id: 1186, name: windshield_wiper, synonyms: [windshield_wiper, windscreen_wiper, wiper_(for_windshield/screen)]}
+- {id: 1187, name: windsock, synonyms: [windsock, air_sock, air-sleeve, wind_sleeve, wind_cone]}
+- {id: 1188, name: wine_bottle, synonyms: [wine_bottle]}
+- {id: 1189, name: wine_bucket, synonyms: [wine_bucket, wine_cooler]}
+- {id: 1190, name: wineglass, synonyms: [wineglass]}
+- {id: 1191, name: blinder_(for_horses), synonyms: [blinder_(for_horses)]}
+- {id: 1192, name: wok, synonyms: [wok]}
+- {id: 1193, name: wolf, synonyms: [wolf]}
+- {id: 1194, name: wooden_spoon, synonyms: [wooden_spoon]}
+- {id: 1195, name: wreath, synonyms: [wreath]}
+- {id: 1196, name: wrench, synonyms: [wrench, spanner]}
+- {id: 1197, name: wristband, synonyms: [wristband]}
+- {id: 1198, name: wristlet, synonyms: [wristlet, wrist_band]}
+- {id: 1199, name: yacht, synonyms: [yacht]}
+- {id: 1200, name: yogurt, synonyms: [yogurt, yoghurt, yoghourt]}
+- {id: 1201, name: yoke_(animal_equipment), synonyms: [yoke_(animal_equipment)]}
+- {id: 1202, name: zebra, synonyms: [zebra]}
+- {id: 1203, name: zucchini, synonyms: [zucchini, courgette]}
