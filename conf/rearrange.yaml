@@ -8,6 +8,8 @@ defaults:
   - robot: pybullet_panda
   # The task's scenes: conf/scene/tabletop.yaml (scene.n_objects=6 …).
   - scene: tabletop
+  # What is done with unmatched objects: conf/task/rearrange.yaml (task.clear_distractors=true …).
+  - task: rearrange
   - segmenter: sim_ground_truth
   # ground_truth needs no weights, so the simulated robot runs offline; any matcher works.
   - matcher: ground_truth

@@ -24,3 +24,8 @@ settle_s: 0.5
 # 4-object scene in eight and one Table III scene in five has an occluded object.
 # 0 = never. Each object's measured visible_fraction is in episodes.jsonl and results.json.
 occlusion: 0.5
+# Beyond the paper (README "Open-world rearrangement"): current objects of classes the goal
+# does not hold, or [low, high] drawn per episode. 0 = none (the paper's scenes, unchanged).
+distractors: 0
+# Goal objects left out of the current scene (reported missing, not attempted), or [low, high]. 0 = none.
+missing: 0

@@ -48,6 +48,8 @@ def print_results(results: dict[str, Any]) -> None:
 
     m = results["metrics"]
     paper = results.get("paper")
+    # scene.distractors / scene.missing: the objects counted are the achievable ones (in both scenes).
+    open_world = bool(m.get("distractors") or m.get("missing"))
     table = Table(title="objm rearrange", header_style="bold", show_header=False)
     table.add_column("", style="bold", overflow="fold")
     table.add_column("", overflow="fold")
@@ -57,8 +59,8 @@ def print_results(results: dict[str, Any]) -> None:
         ("setting", f"{results['setting']}, {results['n_objects']} objects, {results['episodes']} episode(s)"),
         ("matching accuracy", f"{percent(m['accuracy'])} ({m['correct']}/{m['valid']})"),
         ("paper (Table III)", f"{paper['accuracy']:.1f}% ({paper['row']}, real robot)" if paper else "-"),
-        ("objects in place", f"{percent(m['object_success'])} ({m['objects_in_place']}/{m['objects']}, "
-                             f"within {results['success_cm']:g} cm)"),
+        ("achievable objects in place" if open_world else "objects in place",
+         f"{percent(m['object_success'])} ({m['objects_in_place']}/{m['objects']}, within {results['success_cm']:g} cm)"),
         ("episode success", f"{percent(m['episode_success'])} ({m['episodes_succeeded']}/{results['episodes']})"),
         ("position error", "n/a" if m["mean_error_cm"] is None else
          f"mean {m['mean_error_cm']:.2f} cm, median {m['median_error_cm']:.2f} cm"),
@@ -67,6 +69,7 @@ def print_results(results: dict[str, Any]) -> None:
         rows.append(("occluded objects", "none" if not m["occluded_objects"] else
                      f"{m['occluded_objects']} in {m['episodes_with_occlusion']} episode(s), "
                      f"{m['occluded_in_place']} of them in place"))
+    rows.extend(_open_world_rows(m))
     for key, value in rows:
         table.add_row(key, value)
     emit_table(table)
@@ -83,6 +86,26 @@ def print_results(results: dict[str, Any]) -> None:
     if results.get("weights") == "random":
         note("[yellow]warning:[/] random weights — not a pretrained result")
     note(f"results: {results['run_dir']}/results.json", highlight=False, soft_wrap=True)
+
+
+def _open_world_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
+    """The summary's rows for distractors, missing goal objects and the no-match figures (none without them)."""
+    rows = []
+    if m.get("distractors"):
+        cleared = m.get("distractors_cleared")
+        rows.append(("distractors", f"{m['distractors_left_in_place']} of {m['distractors']} left in place, "
+                     f"{m['distractors_moved_wrongly']} moved onto a goal (wrongly), "
+                     f"{m['distractors_moved_aside']} moved aside"
+                     + (f", {cleared} cleared to the bin" if cleared is not None else "")))
+    if m.get("missing"):
+        wrong = m.get("goals_wrongly_reported_missing") or 0
+        rows.append(("missing goal objects", f"{m['missing_reported']} of {m['missing']} reported missing "
+                     "(not attempted)" + (f"; {wrong} achievable goal(s) wrongly reported missing" if wrong else "")))
+    if m.get("distractors") or m.get("missing"):
+        rows.append(("matching (open world)", f"no-match {percent(m.get('no_match_rate'))} "
+                     f"({m.get('left_unmatched')}/{m.get('unpartnered')}), precision {percent(m.get('precision'))}, "
+                     f"recall {percent(m.get('recall'))}, F1 {percent(m.get('f1'))}"))
+    return rows
 
 
 def print_sweep_summary(job_returns: Any) -> list[Any]:
