@@ -6,6 +6,8 @@ Public API (thin factories over the registry, as open_clip does)::
     objm.list_plugins("matcher")                    # ['colour_hist', 'ground_truth', 'random', …]
     matcher = objm.create_matcher("colour_hist")    # constructed with its config as keywords
     S = matcher.similarity(source_crops, target_crops, labels)   # (n_target, n_source)
+    m = objm.Matcher.from_config(["matcher=colour_hist"])   # a robot's step: one goal/current pair
+    result = m.match(goal_rgb, goal_masks, current_rgb, current_masks)   # pairs, unmatched, S, crops
 
 Importing objm is light: plugins, Hydra and torch are imported on use.
 """
@@ -33,6 +35,7 @@ __all__ = [
     "list_plugins",
     "load_plugin",
     "crop_from_mask",
+    "Matcher",
     "ObjmError",
     "ConfigError",
     "DataError",
@@ -45,4 +48,8 @@ def __getattr__(name: str) -> Any:
         from objm.method.cropping import crop_from_mask
 
         return crop_from_mask
+    if name == "Matcher":  # one goal/current pair at a time (objm.deploy.api), imported on use
+        from objm.deploy.api import Matcher
+
+        return Matcher
     raise AttributeError(f"module 'objm' has no attribute {name!r}")

@@ -37,6 +37,10 @@ __all__ = [
     "check_image_size",
     "decode_image",
     "read_image",
+    "read_rgb",
+    "binary_mask",
+    "instance_masks",
+    "read_masks",
 ]
 
 #: Largest image (width × height) read by default: 100 Mpx, 300 MB as decoded 8-bit RGB.
@@ -298,3 +302,95 @@ def read_image(path: str | os.PathLike, flags: int | None = None, *, max_pixels:
     if image is None:
         raise ImageFileError(f"cannot decode image {path} (empty, truncated or not an image)", path)
     return image
+
+
+# ---------------------------------------------------------------------------- colour images and masks
+# One goal or current image and its object masks, as ``objm match`` and ``objm serve`` read them
+# (the layout of the folder dataset's scenes: a folder of one PNG per object, or one label image).
+
+
+def read_rgb(path: str | os.PathLike, *, max_pixels: int | None = None) -> np.ndarray:
+    """Read an 8-bit colour image as H×W×3 uint8 RGB, refusing a greyscale one.
+
+    Args:
+        path: a PNG or JPEG file (an alpha channel is dropped).
+        max_pixels: the pixel limit; None: :func:`max_image_pixels`.
+
+    Returns:
+        The RGB array.
+
+    Raises:
+        ImageFileError: missing, unreadable, too large, or greyscale (objm does not guess colour).
+    """
+    import cv2
+
+    path = Path(path)
+    try:
+        info = image_info(path) if path.is_file() else None
+    except OSError:
+        info = None  # read_image names the problem
+    if info is not None and info.grey:
+        raise ImageFileError(f"{path} is a greyscale image; objm needs colour: save it as 8-bit RGB", path)
+    return np.ascontiguousarray(read_image(path, cv2.IMREAD_COLOR, max_pixels=max_pixels)[:, :, ::-1])
+
+
+def binary_mask(array: np.ndarray) -> np.ndarray:
+    """A mask image's object pixels: non-zero in any channel (H×W bool)."""
+    array = np.asarray(array)
+    return (array.max(axis=2) if array.ndim == 3 else array) > 0
+
+
+def instance_masks(label: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """The objects of an instance-label image: ``(id, H×W bool)`` per non-zero value, ids ascending.
+
+    Args:
+        label: H×W (or H×W×C: the first channel counts) 8- or 16-bit label image; 0 = background.
+    """
+    label = np.asarray(label)
+    label = label[..., 0] if label.ndim == 3 else label
+    return [(int(v), label == v) for v in np.unique(label) if v != 0]
+
+
+def _natural_key(name: str) -> tuple:
+    """``obj2`` before ``obj10``: digit runs compare as numbers."""
+    import re
+
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name))
+
+
+def read_masks(path: str | os.PathLike, *, max_pixels: int | None = None) -> tuple[list[str], list[np.ndarray]]:
+    """The object masks of one image: a folder of one PNG per object, or one instance-label PNG.
+
+    Args:
+        path: a folder (each ``<name>.png`` is one object, non-zero pixels; names in natural
+            order: ``2`` before ``10``), or a label image (pixel = object id 1, 2, …; 0 = background;
+            names are the ids).
+        max_pixels: the pixel limit per file; None: :func:`max_image_pixels`.
+
+    Returns:
+        ``(names, masks)``: H×W bool masks in that order, with their names.
+
+    Raises:
+        ImageFileError: a missing path, a folder without PNGs, or an unreadable file (naming it).
+        DataError: masks of different sizes.
+    """
+    import cv2
+
+    path = Path(path)
+    if path.is_dir():
+        files = sorted((p for p in path.iterdir() if p.suffix.lower() == ".png" and p.is_file()),
+                       key=lambda p: _natural_key(p.stem))
+        if not files:
+            raise ImageFileError(f"mask folder {path} holds no .png file (one PNG per object, non-zero = object)",
+                                 path)
+        names = [p.stem for p in files]
+        masks = [binary_mask(read_image(p, cv2.IMREAD_UNCHANGED, max_pixels=max_pixels)) for p in files]
+        for p, m in zip(files, masks):
+            if m.shape != masks[0].shape:
+                raise DataError(f"mask {p} is {m.shape[1]}×{m.shape[0]} but {files[0]} is "
+                                f"{masks[0].shape[1]}×{masks[0].shape[0]}: every mask of an image has its size")
+        return names, masks
+    if not path.exists():
+        raise ImageFileError(f"no mask folder or instance-label image {path}", path)
+    found = instance_masks(read_image(path, cv2.IMREAD_UNCHANGED, max_pixels=max_pixels))
+    return [str(i) for i, _ in found], [m for _, m in found]
