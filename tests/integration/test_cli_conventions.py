@@ -3,6 +3,7 @@ did-you-mean for unknown keys, and ``config show`` printing each key's documente
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -96,6 +97,12 @@ def test_config_show_lvis_class_rule_and_no_comments(cli) -> None:
     code, out, err = cli("config", "show", "dataset=lvis")
     assert code == 0, err
     assert "# Rule: rank the 1203 LVIS v1 categories by image_count" in out
+    # each class keeps its train rank, the comment at the end of its list item
+    assert re.search(r"^  - plate +# 14$", out, re.M) and re.search(r"^  - bowl +# 26$", out, re.M)
+    # a flow list's comment stays on its key, not copied onto its items (sim's image_size: [320, 240])
+    code, sim, err = cli("config", "show", "dataset=sim")
+    assert code == 0, err
+    assert re.search(r"^  image_size: +# rendered image", sim, re.M) and not re.search(r"^  - 320 +#", sim, re.M)
     commented = yaml.safe_load(out)
     code, plain, err = cli("config", "show", "dataset=lvis", "--no-comments")
     assert code == 0, err

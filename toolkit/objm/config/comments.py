@@ -47,10 +47,13 @@ def file_comments(text: str) -> dict[tuple[str, ...], Comment]:
 
     Returns:
         ``{("fidelity", "colour_hist_pixels"): (lines above, end-of-line comment)}``; keys
-        without a comment are left out; keys inside lists are not looked at.
+        without a comment are left out. A scalar item of a list with a comment at the end of
+        its line is found under ``(*list's path, "[]", str(item))`` (by value, so it stays
+        with its item wherever the composed list puts it: ``- plate  # 14``); mappings inside
+        lists are not looked at.
     """
     from ruamel.yaml import YAML
-    from ruamel.yaml.comments import CommentedMap
+    from ruamel.yaml.comments import CommentedMap, CommentedSeq
 
     data = YAML(typ="rt").load(text)
     lines = text.splitlines()
@@ -70,6 +73,14 @@ def file_comments(text: str) -> dict[tuple[str, ...], Comment]:
                 found[(*path, str(key))] = (above, eol)
             if isinstance(node[key], CommentedMap):
                 walk(node[key], (*path, str(key)))
+            elif isinstance(node[key], CommentedSeq) and not node[key].fa.flow_style():
+                for index, item in enumerate(node[key]):
+                    if isinstance(item, (CommentedMap, CommentedSeq)):
+                        continue
+                    item_line, _ = node[key].lc.item(index)
+                    item_eol = _eol_comment(lines[item_line]) if item_line < len(lines) else None
+                    if item_eol:
+                        found[(*path, str(key), "[]", str(item))] = ([], item_eol)
 
     if isinstance(data, CommentedMap):
         walk(data, ())
@@ -110,7 +121,13 @@ def _commented(value: Any, path: tuple[str, ...], comments: dict[tuple[str, ...]
                 node.yaml_add_eol_comment(f"# {eol}", key)
         return node
     if isinstance(value, list):
-        return CommentedSeq(_commented(v, (*path, "[]"), comments, indent + 2) for v in value)
+        seq = CommentedSeq(_commented(v, (*path, "[]"), comments, indent + 2) for v in value)
+        for index, item in enumerate(value):
+            if not isinstance(item, (dict, list)):
+                _, eol = comments.get((*path, "[]", str(item)), ([], None))
+                if eol:
+                    seq.yaml_add_eol_comment(f"# {eol}", index)
+        return seq
     return value
 
 

@@ -140,7 +140,8 @@ def reference(*, command: str, dataset: str | None, setting: str | None, n_way: 
         The :class:`Reference`, or None.
     """
     if command == "classify":
-        column = _TOP.get(metric)
+        # Table II is zero-shot classification of APC crops: no figure for another dataset's crops.
+        column = _TOP.get(metric) if dataset == "apc" else None
         return _lookup("II", column, row) if column else None
     if metric != "accuracy":
         return None

@@ -23,17 +23,19 @@ from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any, Iterable
 
+from objm.reports.resume_hint import HEADLINE, OVERRIDES, hydra_command, resume_command
+
 __all__ = ["RunInfo", "LOGS", "HEADLINE", "find_run_dirs", "read_run", "list_runs", "parse_since", "filter_runs",
            "resume_command"]
 
-RESULTS, CONFIG, OVERRIDES = "results.json", "config.yaml", "overrides.yaml"
+RESULTS, CONFIG = "results.json", "config.yaml"
 #: Each command's log (one line per problem, crop or episode) and what it counts.
 LOGS = {"problems.jsonl": ("run", "problems"), "predictions.jsonl": ("classify", "crops"),
         "episodes.jsonl": ("rearrange", "episodes")}
 #: Each command's headline metric in ``results.json``'s ``metrics``.
-HEADLINE = {"run": "accuracy", "classify": "top1", "rearrange": "object_success"}
 #: ``results.json`` keys holding each command's count (first present wins).
-_COUNT_KEYS = {"run": ("n_problems",), "classify": ("n_crops",), "rearrange": ("episodes", "n_problems")}
+_COUNT_KEYS = {"run": ("n_problems",), "classify": ("n_crops",), "rearrange": ("episodes", "n_problems"),
+               "calibrate": ("n_problems",)}
 
 
 @dataclass
@@ -140,45 +142,6 @@ def _load_config(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     return loaded, None
 
 
-def resume_command(path: Path, command: str | None) -> tuple[str | None, str | None]:
-    """(command line, problem): ``objm <command> <overrides…> hydra.run.dir=<dir>``, each argument shell-quoted.
-
-    Returns ``(None, why)`` when ``overrides.yaml`` is missing or unreadable, or the command is unknown.
-    """
-    from objm.errors import ObjmError
-    from objm.io.strict_yaml import load_yaml
-
-    if command is None:
-        return None, "the command that made it is unknown"
-    file = path / OVERRIDES
-    if not file.is_file():
-        return None, f"no {OVERRIDES}: rerun its command with hydra.run.dir={path}"
-    try:
-        overrides = load_yaml(file)
-    except ObjmError as exc:
-        return None, f"{OVERRIDES} is unreadable ({exc.message})"
-    if overrides is None:
-        overrides = []
-    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
-        return None, f"{OVERRIDES} is not a list of overrides"
-    args = ["objm", command, *(o for o in overrides if not o.startswith("hydra.run.dir=")), f"hydra.run.dir={path}"]
-    return " ".join(shlex.quote(a) for a in args), None
-
-
-def _hydra_command(path: Path) -> str | None:
-    """The command from Hydra's own record (``.hydra/hydra.yaml``: ``hydra.job.config_name``), if readable."""
-    from objm.errors import ObjmError
-    from objm.io.strict_yaml import load_yaml
-
-    file = path / ".hydra" / "hydra.yaml"
-    try:
-        job = load_yaml(file)["hydra"]["job"] if file.is_file() else None
-    except (ObjmError, KeyError, TypeError):
-        return None
-    name = job.get("config_name") if isinstance(job, dict) else None
-    return name if name in HEADLINE else None
-
-
 def _newest_mtime(path: Path) -> datetime:
     times = [p.stat().st_mtime for p in path.iterdir() if p.is_file()] or [path.stat().st_mtime]
     return datetime.fromtimestamp(max(times)).astimezone()
@@ -197,6 +160,15 @@ def _created(results: dict[str, Any] | None, path: Path) -> datetime:
 
 def _number(value: Any) -> float | None:
     return value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _crop_folder(results: dict[str, Any], cfg: dict[str, Any]) -> str | None:
+    """``folder:<path>`` for a run over a crop folder (``crops=DIR``), else None."""
+    source = results.get("crop_source")
+    if isinstance(source, str) and source.startswith("folder:"):
+        return source
+    crops = cfg.get("crops")
+    return f"folder:{crops}" if isinstance(crops, str) and crops else None
 
 
 def read_run(path: Path) -> RunInfo:
@@ -226,13 +198,16 @@ def read_run(path: Path) -> RunInfo:
         status, reason = "damaged", "; ".join(filter(None, [reason if status == "damaged" else None, config_problem]))
     results = raw or {}
     command = results.get("command") if isinstance(results.get("command"), str) else None
-    command = command or (LOGS[logs[0]][0] if logs else None) or _hydra_command(path)
+    command = command or (LOGS[logs[0]][0] if logs else None) or hydra_command(path)
     choices = results.get("choices") if isinstance(results.get("choices"), dict) else {}
     cfg = config or {}
     matcher = _name(choices.get("matcher")) or _name(results.get("matcher")) or _name(cfg.get("matcher"))
     dataset = _name(choices.get("dataset")) or _name(results.get("dataset")) or _name(cfg.get("dataset"))
     setting = results.get("setting") if isinstance(results.get("setting"), str) else None
-    if setting is None and isinstance(cfg.get("dataset"), dict):  # as results.json writes it: setting/difficulty
+    crops = _crop_folder(results, cfg)
+    if crops is not None:  # classify/prompts crops=DIR: the folder's crops, not the dataset group's
+        dataset, setting = crops, None
+    elif setting is None and isinstance(cfg.get("dataset"), dict):  # as results.json writes it: setting/difficulty
         parts = [cfg["dataset"].get(k) for k in ("setting", "difficulty")]
         setting = "/".join(str(p) for p in parts if isinstance(p, str)) or None
     metric = HEADLINE.get(command or "", "accuracy")

@@ -20,13 +20,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from objm.errors import ConfigError
+from objm.method.metrics import OPEN_WORLD_COUNTS
 from objm.reports.collect import IGNORED_KEYS, MergedRun, Skipped
 from objm.reports.paper import DIFFICULTIES, PAPER_ROW_ORDER, Reference, paper_model, paper_prompts, reference
 
-__all__ = ["Column", "Cell", "ReportTable", "build_table", "to_markdown", "to_csv", "to_json", "to_rich",
+__all__ = ["Column", "Cell", "ReportTable", "build_table", "rank_rows", "to_markdown", "to_csv", "to_json", "to_rich",
            "curve_groups", "MISSING", "UNDEFINED"]
 
 MISSING, UNDEFINED = "—", "n/a"
+#: Metrics that are counts, never shown as percent (even when 0 or 1): the paper's and the open-world ones.
+_COUNT_METRICS = ("correct", "valid", *OPEN_WORLD_COUNTS)
 RANDOM_MARK, PARTIAL_MARK = "*", "†"
 _COMMANDS = ("run", "classify", "rearrange")
 _DATASETS = ("apc", "lvis", "sim")
@@ -180,8 +184,32 @@ def _row_order(row: str, paper_row: str | None) -> tuple:
     return (PAPER_ROW_ORDER.index(paper_row) if paper_row in PAPER_ROW_ORDER else len(PAPER_ROW_ORDER), row)
 
 
+def rank_rows(rows: list[str], cells: dict[tuple[str, Column], Cell], metric: str) -> list[str]:
+    """``rows`` best first by the mean of their ``metric`` cells over the columns (``objm report --sort``).
+
+    A row without a value for ``metric`` goes last; ties keep the given order. Higher is better for
+    every metric objm reports except the counts, which are not rankable.
+
+    Raises:
+        ConfigError: ``metric`` is a count or no cell holds it.
+    """
+    if metric in _COUNT_METRICS:
+        raise ConfigError(f"--sort {metric}: a count, not a score to rank by",
+                          hint="sort by a rate, e.g. --sort accuracy or --sort f1")
+    means: dict[str, float] = {}
+    for row in rows:
+        values = [c.value for (r, col), c in cells.items() if r == row and col.metric == metric and c.value is not None]
+        if values:
+            means[row] = sum(values) / len(values)
+    if not means:
+        raise ConfigError(f"--sort {metric}: no tabulated cell holds that metric",
+                          hint=f"tabulate it too (--metric {metric}) or sort by one shown")
+    order = {row: i for i, row in enumerate(rows)}
+    return sorted(rows, key=lambda r: (r not in means, -means.get(r, 0.0), order[r]))
+
+
 def build_table(runs: list[MergedRun], *, metrics: list[str] | None = None, skipped: list[Skipped] | None = None,
-                notes: list[str] | None = None) -> ReportTable:
+                notes: list[str] | None = None, sort: str | None = None) -> ReportTable:
     """Arrange benchmarks into rows (matchers) × columns (settings) with the paper beside.
 
     Args:
@@ -190,6 +218,8 @@ def build_table(runs: list[MergedRun], *, metrics: list[str] | None = None, skip
             metrics where it has no accuracy).
         skipped: runs left out, listed in the outputs.
         notes: notes from collecting, listed in the outputs.
+        sort: a tabulated metric to rank the rows by, best first (:func:`rank_rows`); None
+            (default): the paper's row order, then by name.
 
     Returns:
         The :class:`ReportTable`.
@@ -235,7 +265,9 @@ def build_table(runs: list[MergedRun], *, metrics: list[str] | None = None, skip
                             metric=col.metric, row=row_paper[row])
             cell = cells.setdefault((row, col), Cell(row, col, None, None, None))
             cell.paper = ref
-    percent = {col: all(c.value is None or (0 <= c.value <= 1 and c.column.metric not in ("correct", "valid"))
+    if sort:
+        rows = rank_rows(rows, cells, sort)
+    percent = {col: all(c.value is None or (0 <= c.value <= 1 and c.column.metric not in _COUNT_METRICS)
                         for (r, cc), c in cells.items() if cc == col) for col in columns}
     return ReportTable(rows=rows, columns=columns, labels=_labels(columns), cells=cells, percent=percent,
                        notes=notes, skipped=list(skipped or []))
@@ -259,7 +291,6 @@ def cell_text(table: ReportTable, cell: Cell, *, marks: bool = True) -> str:
 
 _TABLE_NOTES = {"I": "Table I: APC and LVIS matching", "II": "Table II: APC zero-shot classification",
                 "III": "Table III: the real robot, beside sim and rearrange settings"}
-_TABLE_SHORT = {"I": "Table I", "II": "Table II", "III": "Table III, real robot"}
 
 
 def _legend(table: ReportTable) -> list[str]:
@@ -368,30 +399,89 @@ def to_rich(table: ReportTable, title: str = "objm report") -> Any:
     return out
 
 
+def _curve_axis(col: Column) -> tuple[tuple, str, tuple]:
+    """Where a column goes on the deterioration plot: ``(panel key, x label, x order)``.
+
+    Along x goes what the paper's tables vary: the difficulty (APC, sim), the number of ways
+    (LVIS), or same- against cross-instance (``rearrange``, Table III's columns); the panel
+    key holds everything else (so no panel repeats an x label).
+    """
+    if col.difficulty is not None:
+        return (col.command, col.dataset, col.family, col.n_way, col.metric), col.difficulty, \
+            (DIFFICULTIES.index(col.difficulty), "")
+    if col.dataset == "lvis" and col.n_way:
+        return (col.command, col.dataset, col.family, None, col.metric), f"{col.n_way}-way", (col.n_way, "")
+    if col.family in _FAMILIES:
+        return (col.command, col.dataset, "", col.n_way, col.metric), col.family.replace("_", "-"), \
+            (_FAMILIES.index(col.family), "")
+    if not col.setting and col.n_way:
+        return (col.command, col.dataset, col.family, None, col.metric), f"{col.n_way}-way", (col.n_way, "")
+    x = str(col.setting or col.dataset)
+    return (col.command, col.dataset, col.family, col.n_way, col.metric), x, (0, x)
+
+
+def _paper_fits(ref: Reference, col: Column) -> bool:
+    """Whether the paper's figure measured what the column did: Table III is the real robot's
+    same-/cross-instance experiment, with no difficulty levels, so never beside simulated difficulties."""
+    return not (ref.table == "III" and col.difficulty is not None)
+
+
+def _paper_label(refs: list[Reference]) -> str:
+    """Where a panel's dashed lines come from, e.g. ``Table I, APC Easy/Hard``."""
+    out = []
+    for t in sorted({r.table for r in refs}, key=len):
+        columns = list(dict.fromkeys(r.column for r in refs if r.table == t))
+        first = {c.split(" ", 1)[0] for c in columns}
+        if len(first) == 1 and all(" " in c for c in columns):  # "APC Easy", "APC Hard" → "APC Easy/Hard"
+            shown = f"{first.pop()} " + "/".join(c.split(" ", 1)[1] for c in columns)
+        else:
+            shown = "/".join(columns)
+        out.append(f"Table {t}{' (real robot)' if t == 'III' else ''}, {shown}")
+    return "; ".join(out)
+
+
 def curve_groups(table: ReportTable) -> list[Any]:
-    """The deterioration plot's panels: per (command, dataset, setting family, metric), settings along x."""
+    """The deterioration plot's panels, like compared with like (:func:`_curve_axis`, :func:`_paper_fits`).
+
+    One panel per (command, dataset, setting family, n_way, metric), with the settings the
+    paper varies along x; the paper's figures are drawn only where they measured the same
+    setting (a panel says so when it has none), and rows whose runs used random weights are named.
+    """
     from objm.reports.plots import CurveGroup
 
-    panels: dict[tuple, list[Column]] = {}
+    panels: dict[tuple, list[tuple[tuple, str, Column]]] = {}
     for col in table.columns:
         if table.percent[col]:
-            panels.setdefault((col.command, col.dataset, col.family, col.metric), []).append(col)
+            key, x, order = _curve_axis(col)
+            panels.setdefault(key, []).append((order, x, col))
+    ways: dict[tuple, set[Any]] = {}
+    for command, dataset, family, n_way, metric in panels:
+        ways.setdefault((command, dataset, family, metric), set()).add(n_way)
     groups = []
-    for (command, dataset, family, metric), cols in panels.items():
-        title = " ".join(p for p in ([command] if command != "run" else []) + [str(dataset), family,
-                                                                             "" if metric == "accuracy" else metric] if p)
-        x_labels = [c.difficulty or c.setting or (f"{c.n_way}-way" if c.n_way else str(c.dataset)) for c in cols]
-        tables = sorted({table.cell(r, c).paper.table for r in table.rows for c in cols if table.cell(r, c).paper},
-                        key=len)
-        group = CurveGroup(title=title, x_labels=x_labels,
-                           paper_source=", ".join(_TABLE_SHORT[t] for t in tables))
+    for (command, dataset, family, n_way, metric), placed in panels.items():
+        placed.sort(key=lambda p: p[0])
+        cols = [c for *_, c in placed]
+        parts = ([command] if command != "run" else []) + [str(dataset), family]
+        if n_way is not None and len(ways[(command, dataset, family, metric)]) > 1:
+            parts.append(f"{n_way}-way")
+        parts.append("" if metric == "accuracy" else metric)
+        group = CurveGroup(title=" ".join(p for p in parts if p), x_labels=[x for _, x, _ in placed])
+        refs, dropped = [], False
         for row in table.rows:
             cells = [table.cell(row, c) for c in cols]
             if not any(c.run is not None for c in cells):
                 continue  # the paper's curve only beside one of ours
             group.ours[row] = [None if c.value is None else 100 * c.value for c in cells]
-            if any(c.paper is not None for c in cells):
-                group.paper[row] = [c.paper.percent if c.paper else None for c in cells]
+            if any(c.run is not None and c.run.random_weights for c in cells):
+                group.random_weights.append(row)
+            fits = [c.paper if c.paper is not None and _paper_fits(c.paper, c.column) else None for c in cells]
+            dropped |= any(c.paper is not None and f is None for c, f in zip(cells, fits))
+            if any(f is not None for f in fits):
+                group.paper[row] = [f.percent if f else None for f in fits]
+                refs.extend(f for f in fits if f is not None)
+        group.paper_source = _paper_label(refs)
+        if dropped and not refs:
+            group.note = "no paper line: Table III is the real robot, not these simulated difficulties"
         groups.append(group)
     return groups
 
@@ -422,7 +512,8 @@ def write_report(table: ReportTable, runs: list[MergedRun], out_dir: Path, *, pl
                 label = _labels([column])[column]
                 written.append(P.plot_confusion(confusion[1], confusion[0],
                                                 out_dir / f"confusion_{P.safe_name(f'{row}_{label}')}.png",
-                                                title=f"{row} · {label}: confusion"))
+                                                title=f"{row} · {label}: confusion",
+                                                random_weights=run.random_weights))
     return written
 
 
