@@ -9,9 +9,11 @@ padding: 0.1  # crop padding, a fraction of the object box's longer side
 background: keep  # crop pixels outside the object mask: keep, or an RGB fill such as [0, 0, 0]
 square: false  # pad the crop box to a square before the model's resize + 224 centre crop (keeps elongated objects whole); false = objm's default, the paper is silent
 min_area: 64  # objects with fewer visible pixels are left out of that side of a problem
-cache: true  # keep rendered images in the on-disk cache ($OBJM_CACHE_DIR/sim/renders), so a rerun renders nothing
+cache: true  # keep rendered images and built problems in the on-disk cache ($OBJM_CACHE_DIR/sim/renders, sim/problems), so a rerun renders nothing and reads each problem's crops from one file
 camera_distance: 0.8  # camera distance from the table centre in metres
 fov: 50.0  # vertical field of view in degrees
 elevation: [40.0, 60.0]  # [low, high] camera elevation range in degrees above the table
 view_change: 20.0  # azimuth difference in degrees between the two views of easy problems
 shadows: true  # render shadows (about twice the render time)
+distractors: 0  # source-only objects per problem, of classes no target has (0 = none, the paper's); [low, high] = drawn per problem
+missing: 0  # targets per problem whose partner is left out of the source (0 = none, the paper's); [low, high] = drawn per problem

@@ -9,6 +9,11 @@ ground-truth masks.
 - ``setting`` decides the instances: ``same_instance`` shows the same objects in both
   images (``match_by="instance"``); ``cross_instance`` shows each class by one instance
   in the source and by its twin in the target (``match_by="label"``).
+- ``distractors`` and ``missing`` unbalance the problems (default 0 and 0: one-to-one, the
+  paper's): ``distractors=k`` stands k more objects in the source only, of classes no target
+  has; ``missing=k`` leaves k targets' partners out of the source (their slots stay empty);
+  each may be ``[low, high]``, drawn per problem. They are recorded in each problem's ``meta``
+  (:meth:`SimPlanner.unbalance`); with both 0 every problem is exactly what it was before.
 - ``difficulty`` decides what else changes, each level adding one change to the one
   before: ``easy`` — same scene, cameras ``view_change`` (20°) apart; ``medium`` — same
   scene, opposite views (180° ± 10°); ``hard`` — the objects rearranged (new positions
@@ -20,7 +25,13 @@ ground-truth masks.
 Problem ``i`` depends only on (seed, i, setting, difficulty, n_way, catalogue, camera
 settings), never on which problems were generated before, so runs can be resumed and
 sharded. Renders are cached on disk (``cache_dir("sim", "renders")``), keyed by a hash
-of everything that determines the image, so a second pass renders nothing.
+of everything that determines the image, so a second pass renders nothing; and so are the
+built problems (``cache_dir("sim", "problems")``: each problem's crops, keys and ground
+truth, :mod:`objm_datasets.sim_problem_cache`), keyed by a hash of everything that decides
+problem ``i`` (:meth:`SimDataset.problem_key`), so a second pass neither plans, reads
+renders nor cuts crops: it reads ~60 KB a problem. A problem entry is served only while the
+render entries it was cut from are the same files; otherwise the problem is built again from
+them (and a damaged render is rendered again).
 
 The planning half (objects, layouts, cameras, looks: :meth:`SimDataset.plan`) lives in
 :mod:`objm_datasets.sim_scenes`; this module renders and crops.
@@ -29,25 +40,52 @@ The planning half (objects, layouts, cameras, looks: :meth:`SimDataset.plan`) li
 from __future__ import annotations
 
 import hashlib
+import inspect
+import json
 import os
+import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
 from objm.method.cropping import check_crop_options, crop_from_mask
 from objm.errors import ConfigError
+from objm.runs import progress
 from objm.types import Crop, MatchingProblem
 from objm_robots.world import Camera, Catalogue, World, load_catalogue
 from objm_robots.world.cache import RENDER_VERSION, RenderCache, render_key
+from objm_datasets._unbalanced import count_range, unbalanced_meta
+from objm_datasets.sim_problem_cache import ProblemCache, RenderStamp, library_versions, source_digest
 from objm_datasets.sim_scenes import DIFFICULTIES, PROBLEM_VERSION, SETTINGS, SideSpec, SimPlanner  # noqa: F401 (re-exported)
 
 __all__ = ["SimDataset", "SimView", "SideSpec", "RenderStats", "STATS", "SETTINGS", "DIFFICULTIES", "RENDER_VERSION"]
 
 
+#: Constructor arguments that do not decide what problem ``i`` holds; every other one is part of
+#: :meth:`SimDataset.problem_key` (``catalogue`` by its fingerprint).
+_NOT_IN_PROBLEM_KEY = ("self", "n_problems", "cache", "device", "catalogue")
+
+#: The modules whose code decides a problem's content (plan, render key, crops); their source is
+#: part of the problem key, so editing any of them gives new keys (the dataset's own module is added).
+_PROBLEM_MODULES = (
+    "objm_datasets.sim", "objm_datasets.sim_scenes", "objm_datasets._unbalanced", "objm_datasets.sim_problem_cache",
+    "objm_robots.world.scene", "objm_robots.world.world", "objm_robots.world.camera",
+    "objm_robots.world.appearance", "objm_robots.world.catalogue", "objm_robots.world.render",
+    "objm_robots.world.cache", "objm.method.cropping",
+)
+
+#: Bump when the problem cache's key or entries change meaning (old entries are then not found).
+PROBLEM_CACHE_VERSION = 1
+
+
 @dataclass
 class RenderStats:
-    """Counts of images rendered and read from the cache (process-wide in :data:`STATS`)."""
+    """Counts of images rendered and read from the cache (process-wide in :data:`STATS`).
+
+    A problem read from the problem cache counts its two scenes as cache hits.
+    """
 
     renders: int = 0
     cache_hits: int = 0
@@ -94,13 +132,16 @@ class SimDataset(SimPlanner):
         background: ``"keep"`` or an RGB triple filling non-object crop pixels.
         square: pad each crop box to a square (:func:`objm.method.cropping.crop_from_mask`).
         min_area: objects with fewer visible pixels are left out of that side.
-        cache: read and write rendered images in the on-disk cache.
+        cache: read and write rendered images, and built problems (their crops), in the on-disk cache.
         camera_distance: camera distance from the table centre (metres).
         fov: vertical field of view (degrees).
         elevation: (low, high) camera elevation range in degrees.
         view_change: azimuth difference in degrees between the views of ``easy`` problems.
         shadows: render shadows (about twice the render time).
         device: ignored (rendering runs on the CPU); accepted because pipelines pass it.
+        distractors: source-only objects per problem, an integer or ``[low, high]`` drawn per
+            problem (0: none, the paper's).
+        missing: targets per problem whose partner is left out of the source, likewise.
     """
 
     def __init__(
@@ -122,6 +163,8 @@ class SimDataset(SimPlanner):
         view_change: float = 20.0,
         shadows: bool = True,
         device: str | None = None,
+        distractors: int | Sequence[int] = 0,
+        missing: int | Sequence[int] = 0,
     ) -> None:
         if setting not in SETTINGS:
             raise ConfigError(f"setting={setting!r} is not valid for dataset 'sim'; use one of: {', '.join(SETTINGS)}")
@@ -145,6 +188,15 @@ class SimDataset(SimPlanner):
                 )
         if not isinstance(n_problems, int) or isinstance(n_problems, bool) or n_problems < 0:
             raise ConfigError(f"n_problems={n_problems!r} must be an integer >= 0")
+        self.distractors = count_range("distractors", distractors, dataset="sim")
+        self.missing = count_range("missing", missing, dataset="sim")
+        if n_way + self.distractors[1] > k:
+            raise ConfigError(f"n_way={n_way} with distractors up to {self.distractors[1]} needs "
+                              f"{n_way + self.distractors[1]} classes, but dataset 'sim' has {k}; "
+                              f"use n_way + distractors <= {k}")
+        if self.missing[1] > n_way:
+            raise ConfigError(f"missing={self.missing[1]} but a problem has only n_way={n_way} targets; "
+                              f"use missing <= {n_way}")
         size = list(image_size) if isinstance(image_size, Iterable) and not isinstance(image_size, str) else []
         if len(size) != 2 or not all(isinstance(v, int) and v >= 16 for v in size):
             raise ConfigError(f"image_size={image_size!r} must be [width, height], two integers >= 16, e.g. [320, 240]")
@@ -166,9 +218,11 @@ class SimDataset(SimPlanner):
         self.elevation = (float(el[0]), float(el[1]))
         self.view_change, self.shadows = float(view_change), bool(shadows)
         self.renders = 0  # images rendered by this dataset (cache misses)
-        self.cache_hits = 0  # images read from the on-disk cache
+        self.cache_hits = 0  # scenes read from the on-disk cache (a cached problem's two included)
+        self.problems_from_cache = 0  # problems read whole from the problem cache
         self._world: World | None = None
         self._cache = RenderCache()
+        self._problems = ProblemCache()
 
     # ------------------------------------------------------------------ public API
     @property
@@ -205,10 +259,13 @@ class SimDataset(SimPlanner):
             :class:`~objm.types.MatchingProblem`, in index order.
         """
         done = set(skip or ())
-        for i in range(max(0, int(start)), self.n_problems):
-            if self.problem_id(i) in done:
-                continue
-            yield self.problem(i, seed)
+        todo = [i for i in range(max(0, int(start)), self.n_problems) if self.problem_id(i) not in done]
+        # Two scenes a problem, rendered or read from the cache: the command's "rendering" progress stage.
+        rendering = progress.stage("rendering", unit="scenes")
+        rendering.add_total(2 * len(todo))
+        for i in todo:
+            yield self._problem(i, seed, rendering)
+        rendering.finish()
 
     def problem(self, index: int, seed: int) -> MatchingProblem:
         """Problem ``index`` alone (random access: for sharding and resuming).
@@ -221,14 +278,40 @@ class SimDataset(SimPlanner):
             The :class:`~objm.types.MatchingProblem`; objects with fewer than ``min_area``
             visible pixels are absent from that side.
         """
-        src, tgt = self.views(index, seed)
-        return MatchingProblem(
-            id=self.problem_id(index),
-            source=self._crops(src),
-            target=self._crops(tgt),
-            labels=self.classes,
-            match_by=self.match_by,
-        )
+        return self._problem(index, seed, progress.stage("rendering", unit="scenes"))
+
+    def problem_key(self, index: int, seed: int) -> str | None:
+        """The problem cache's key of problem ``index``: a hash of everything that decides it.
+
+        That is the seed and index, every constructor setting but ``n_problems``, ``cache`` and
+        ``device`` (the catalogue by its fingerprint, asset bytes included), the numpy, pybullet and
+        Python versions, and the source code of the modules that plan, render-key and cut problems.
+
+        Returns:
+            ``"<generation>/<sha256 hex>"``: the generation (16 hex digits) hashes the code and the
+            versions alone, so each version of objm keeps its problems in a folder of its own (an
+            old one can be deleted whole); or None when the problem cache cannot be used (no
+            source code to hash).
+        """
+        prefix = self._problem_key_prefix
+        if prefix is None:
+            return None
+        generation, settings = prefix
+        return f"{generation}/{hashlib.sha256(f'{settings}|{int(seed)}|{int(index)}'.encode()).hexdigest()}"
+
+    @cached_property
+    def _problem_key_prefix(self) -> tuple[str, str] | None:
+        modules = tuple(dict.fromkeys((*_PROBLEM_MODULES, type(self).__module__)))
+        code = source_digest(modules)
+        if code is None:
+            return None
+        generation = {"format": PROBLEM_CACHE_VERSION, "problem_version": PROBLEM_VERSION,
+                      "render_version": RENDER_VERSION, "code": code, "versions": library_versions()}
+        names = [n for n in inspect.signature(SimDataset.__init__).parameters if n not in _NOT_IN_PROBLEM_KEY]
+        settings = {"generation": generation, "class": f"{type(self).__module__}.{type(self).__qualname__}",
+                    "catalogue": self.catalogue.fingerprint, "settings": {n: getattr(self, n) for n in names}}
+        return (hashlib.sha256(json.dumps(generation, sort_keys=True).encode()).hexdigest()[:16],
+                hashlib.sha256(json.dumps(settings, sort_keys=True, default=list).encode()).hexdigest())
 
     def views(self, index: int, seed: int) -> tuple[SimView, SimView]:
         """The full source and target renders of problem ``index`` (e.g. to test segmenters).
@@ -241,7 +324,7 @@ class SimDataset(SimPlanner):
             ``(source, target)`` :class:`SimView` s with RGB, depth, object-index seg and camera.
         """
         src, tgt = self.plan(index, seed)
-        return self._render(src), self._render(tgt)
+        return self._render(src)[0], self._render(tgt)[0]
 
     def close(self) -> None:
         """Disconnect the pybullet client (it reconnects on the next render)."""
@@ -255,8 +338,64 @@ class SimDataset(SimPlanner):
         except Exception:
             pass
 
+    # ------------------------------------------------------------------ building problems
+    def _problem(self, index: int, seed: int, rendering: progress.Stage) -> MatchingProblem:
+        """Problem ``index``, from the problem cache where it holds it, else planned, rendered (or read) and cut."""
+        t0 = time.perf_counter()
+        key = self.problem_key(index, seed) if self.cache else None
+        cached = self._problems.load(key) if key is not None else None
+        if cached is not None and cached.id == self.problem_id(index) and self._renders_unchanged(cached.renders):
+            self.cache_hits += 2
+            self.problems_from_cache += 1
+            STATS.cache_hits += 2
+            rendering.advance(2, seconds=time.perf_counter() - t0, from_cache=2)
+            return MatchingProblem(id=cached.id, source=cached.source, target=cached.target, labels=self.classes,
+                                   match_by=cached.match_by, meta=cached.meta)
+        problem, stamps = self._build(index, seed, rendering)
+        if key is not None and stamps is not None:
+            self._problems.save(key, problem.id, problem.match_by, problem.meta, problem.source, problem.target, stamps)
+        return problem
+
+    def build_problem(self, index: int, seed: int) -> MatchingProblem:
+        """Problem ``index`` built the long way, as :meth:`problem` does when the problem cache lacks it.
+
+        Planned, rendered (or read from the render cache) and cut, neither reading nor writing
+        the problem cache: the same problem :meth:`problem` returns (``benchmarks/problem_building.py``
+        times the two side by side).
+        """
+        return self._build(index, seed, progress.stage("rendering", unit="scenes"))[0]
+
+    def _build(self, index: int, seed: int, rendering: progress.Stage
+               ) -> tuple[MatchingProblem, list[RenderStamp] | None]:
+        """Plan, render (or read) and cut problem ``index``; with the render entries' stamps when both are cached."""
+        src_side, tgt_side = self.plan(index, seed)
+        (src, src_stamp), (tgt, tgt_stamp) = self._render(src_side, rendering), self._render(tgt_side, rendering)
+        extra = self.unbalance(index, seed)
+        problem = MatchingProblem(
+            id=self.problem_id(index),
+            source=self._crops(src),
+            target=self._crops(tgt),
+            labels=self.classes,
+            match_by=self.match_by,
+            # The paper's one-to-one problems carry no meta (their problems.jsonl lines are as before).
+            meta={} if extra is None else unbalanced_meta(extra.distractors, extra.missing_instances),
+        )
+        stamps = None if src_stamp is None or tgt_stamp is None else [src_stamp, tgt_stamp]
+        return problem, stamps
+
+    def _renders_unchanged(self, stamps: list[RenderStamp]) -> bool:
+        """Whether each render entry a cached problem was cut from is still the same file (else: rebuild)."""
+        for render, digest, size in stamps:
+            if self._cache.stamp(render) != (digest, size):
+                return False
+        return True
+
     # ------------------------------------------------------------------ rendering and crops
-    def _render(self, side: SideSpec) -> SimView:
+    def _render(self, side: SideSpec, rendering: progress.Stage | None = None
+                ) -> tuple[SimView, RenderStamp | None]:
+        """The render of one side (from the render cache, or rendered and stored), and its cache entry's stamp."""
+        rendering = rendering or progress.stage("rendering", unit="scenes")
+        t0 = time.perf_counter()  # the rendering stage's rate counts the time spent here
         key = render_key(self.catalogue, self.world.table, side.scene, side.camera, side.appearance)
         instances = side.scene.instances
         labels = [self.catalogue.instance(i).label for i in instances]
@@ -264,7 +403,9 @@ class SimDataset(SimPlanner):
         if cached is not None and cached["rgb"].shape[:2] == (side.camera.height, side.camera.width):
             self.cache_hits += 1
             STATS.cache_hits += 1
-            return SimView(cached["rgb"], cached["depth"], cached["seg"], side.camera, instances, labels, key)
+            rendering.advance(1, seconds=time.perf_counter() - t0, from_cache=1)
+            view = SimView(cached["rgb"], cached["depth"], cached["seg"], side.camera, instances, labels, key)
+            return view, self._stamp(key)
         world = self.world
         world.set_appearance(side.appearance)
         bodies = world.arrange(side.scene)
@@ -275,9 +416,15 @@ class SimDataset(SimPlanner):
             seg[out.seg == bodies[iid]] = j
         self.renders += 1
         STATS.renders += 1
-        if self.cache:
-            self._cache.save(key, rgb=out.rgb, depth=out.depth, seg=seg)
-        return SimView(out.rgb, out.depth, seg, side.camera, instances, labels, key)
+        rendering.advance(1, seconds=time.perf_counter() - t0, from_cache=0)
+        stamp = None
+        if self.cache and self._cache.save(key, rgb=out.rgb, depth=out.depth, seg=seg) is not None:
+            stamp = self._stamp(key)
+        return SimView(out.rgb, out.depth, seg, side.camera, instances, labels, key), stamp
+
+    def _stamp(self, key: str) -> RenderStamp | None:
+        found = self._cache.stamp(key)
+        return None if found is None else (key, found[0], found[1])
 
     def _crops(self, view: SimView) -> list[Crop]:
         # Crop parameters are part of the key: another padding or fill is another crop.

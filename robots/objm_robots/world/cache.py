@@ -42,6 +42,9 @@ log = logging.getLogger("objm.cache")
 
 #: The zip comment of an entry: this prefix, then the digest.
 _COMMENT = b"objm-render 1 blake2b="
+#: Hex digits of the digest (:func:`objm.io.checksums.arrays_digest`: blake2b-128) and bytes of a zip's
+#: end-of-central-directory record before its comment.
+_DIGEST_HEX, _EOCD_SIZE = 32, 22
 
 #: Bump when anything that changes rendered pixels changes (renderer call, table, shading).
 RENDER_VERSION = 1
@@ -132,6 +135,41 @@ class RenderCache:
         if missing := [n for n in names if n not in arrays]:
             return self._damaged(path, f"no array {', '.join(missing)}")
         return arrays
+
+    def stamp(self, key: str) -> tuple[str, int] | None:
+        """Which file is stored under ``key``: its checksum (from the zip comment) and its size in bytes.
+
+        Cheap (reads the file's last 76 bytes, not its arrays), so a cache derived from a
+        render (``sim``'s problem cache: crops cut from it) can tell whether the render entry
+        is still the file it was cut from. It says nothing about the arrays' integrity:
+        :meth:`load` checks those.
+
+        Returns:
+            ``(checksum, size)``, or ``None`` when there is no entry or it has no objm checksum.
+        """
+        root = self.root
+        if root is None:
+            return None
+        n = _EOCD_SIZE + len(_COMMENT) + _DIGEST_HEX
+        try:  # plain system calls: this runs twice for every problem a warm run reads
+            fd = os.open(os.path.join(root, key[:2], f"{key}.npz"), os.O_RDONLY | getattr(os, "O_BINARY", 0))
+        except OSError:
+            return None
+        try:
+            size = os.fstat(fd).st_size
+            if size < n:
+                return None
+            os.lseek(fd, size - n, os.SEEK_SET)
+            tail = os.read(fd, n)
+        except OSError:
+            return None
+        finally:
+            os.close(fd)
+        # The end-of-central-directory record, then the comment, which ends the file.
+        if tail[:4] != b"PK\x05\x06" or int.from_bytes(tail[20:22], "little") != n - _EOCD_SIZE \
+                or tail[_EOCD_SIZE:_EOCD_SIZE + len(_COMMENT)] != _COMMENT:
+            return None
+        return tail[_EOCD_SIZE + len(_COMMENT):].decode("ascii", "replace"), size
 
     def _damaged(self, path: Path, why: str) -> None:
         self.damaged += 1
