@@ -23,6 +23,8 @@ from objm.protocols import MaskCroppingSegmenter, PreparingMatcher
 from objm.types import Crop, MatchingProblem
 from objm_robots.perception import Located, annotate, label_crops, locate, segment_masks
 from objm_robots.policy import PolicyResult, RearrangePolicy
+from objm_robots.tasks.open_world import Clearing, mark_bin_moves, plan_clearing
+from objm_robots.tasks.open_world_metrics import episode_open_world_ok
 from objm_robots.tasks.rearrange import Episode, RearrangeTask
 from objm_robots.world import Render
 
@@ -43,6 +45,9 @@ class EpisodeArtefacts:
         assignment: per target, the source index or -1.
         correct: per target, True / False / None (not valid), as scored.
         frames: rollout video frames (``record=true``); ``wrist``: wrist camera frames.
+        frame_steps, frame_stages: per frame, its physics step and the arm's stage (the video's captions).
+        goal_centres, final_centres: ``(n, 3)`` world centres of the objects' goals and of where
+            they ended (object order, as the record's ``objects``), for the overview's goal marks.
     """
 
     goal: Render
@@ -54,6 +59,10 @@ class EpisodeArtefacts:
     correct: list[bool | None]
     frames: list[np.ndarray] = field(default_factory=list)
     wrist: list[np.ndarray] = field(default_factory=list)
+    frame_steps: list[int] = field(default_factory=list)
+    frame_stages: list[str] = field(default_factory=list)
+    goal_centres: np.ndarray | None = None
+    final_centres: np.ndarray | None = None
 
 
 def unlabelled_segments(target: list[Crop], source: list[Crop]) -> dict[str, list[int]]:
@@ -106,9 +115,11 @@ def perceive(segmenter: Any, task: RearrangeTask, ep: Episode) -> Perception:
     except ObjmError as exc:
         error, g_masks, c_masks = str(exc), [], []
     g_truth, c_truth = annotate(g_masks, ep.goal_seg), annotate(c_masks, cur_seg)
-    target = label_crops(_crops(segmenter, goal.rgb, g_masks, "goal"), g_truth, ep.labels, ep.goal_instances, "goal")
-    source = label_crops(_crops(segmenter, cur.rgb, c_masks, "current"), c_truth, ep.labels, ep.current_instances,
-                         "current")
+    # Truth indices cover the achievable objects, then the missing ones and the distractors.
+    target = label_crops(_crops(segmenter, goal.rgb, g_masks, "goal"), g_truth, ep.truth_labels,
+                         ep.truth_goal_instances, "goal")
+    source = label_crops(_crops(segmenter, cur.rgb, c_masks, "current"), c_truth, ep.truth_labels,
+                         ep.truth_current_instances, "current")
     return Perception(g_masks, c_masks, g_truth, c_truth, target, source,
                       [locate(goal.depth, m, goal.camera) for m in g_masks], error)
 
@@ -184,15 +195,26 @@ def run_episode(env: Any, task: RearrangeTask, segmenter: Any, matcher: Any, ass
                                   labels=task.labels, match_by=match_by)
         matched = match_scenes(matcher, assigner, problem, matcher_name=matcher_name)
     policy = RearrangePolicy(env, segmenter, task.object_seg, grasp_retries=grasp_retries)
-    result = policy.run(seen.current_masks, seen.goal_masks, seen.goal_locations, matched.assignment.tolist(),
-                        ep.initial)
+    # task.clear_distractors: every current segment left unmatched gets a bin spot, one more goal of the policy's.
+    bins = plan_clearing(task.bin, ep.initial.camera, env.table, env.reachable, seen.current_masks, seen.goal_masks,
+                         matched.assignment.tolist()) if task.clear_distractors else Clearing()
+    result = policy.run(seen.current_masks, [*seen.goal_masks, *bins.masks], [*seen.goal_locations, *bins.located],
+                        [*matched.assignment.tolist(), *bins.sources], ep.initial)
+    mark_bin_moves(result.events, len(seen.goal_masks))
+    for src in bins.no_room:
+        result.skipped[src] = "no free spot left in the bin"
     env.home()
     env.settle(0.3)
     final = env.observe()
     out = episode_record(env, task, ep, seen, matched, result, seed=seed, seconds=time.perf_counter() - t_start)
     art = EpisodeArtefacts(goal=ep.goal, initial=ep.initial, final=final, source=seen.source, target=seen.target,
                            assignment=matched.assignment.tolist(), correct=list(matched.score.per_target),
-                           frames=list(env.frames), wrist=list(env.wrist_frames))
+                           frames=list(env.frames), wrist=list(env.wrist_frames),
+                           # A backend without them (RobotBackend does not require them) gets plain frames.
+                           frame_steps=list(getattr(env, "frame_steps", [])),
+                           frame_stages=list(getattr(env, "frame_stages", [])),
+                           goal_centres=np.asarray(ep.goal_centres, dtype=float),
+                           final_centres=np.array([env.object_pose(b)[0] for b in ep.bodies], dtype=float))
     return out, art
 
 
@@ -242,6 +264,8 @@ def episode_record(env: Any, task: RearrangeTask, ep: Episode, seen: Perception,
     g_truth, c_truth = seen.goal_truth, seen.current_truth
     timing = {k: round(env.timer.seconds.get(k, 0.0), 3) for k in STAGES}
     timing["total"] = round(seconds, 3)
+    open_world = task.open_world_fields(env, {"assignment": matched.assignment.tolist(), "target_truth": g_truth,
+                                              "source_truth": c_truth}, result.events, len(objects))
     return {
         "episode": int(ep.index),
         "goal_index": ep.goal_index,
@@ -262,17 +286,22 @@ def episode_record(env: Any, task: RearrangeTask, ep: Episode, seen: Perception,
                      "accuracy": round(score.correct / score.valid, 4) if score.valid else None,
                      "assignment": matched.assignment.tolist(), "target_truth": g_truth, "source_truth": c_truth,
                      **({"source_assignment": score.source_assignment} if by_source is not None else {}),
-                     "error": matched.error},
+                     # The open-world counts of the assignment (partnered, pairs_predicted, pairs_correct, left_unmatched).
+                     **score.open_world.record_fields(), "error": matched.error},
         "objects": objects,
         # The scene's planned occluding pair (object indices; null when drawn without one) and
         # the objects measured less than 95 % visible in the first image.
         "occlusion": {"occluder": ep.occluder, "occluded": ep.occluded, "objects": ep.occluded_objects},
         "occluded_objects": len(ep.occluded_objects),
         "objects_in_place": sum(o["success"] for o in objects),
-        "success": all(o["success"] for o in objects),
+        # Distractors and missing goal objects (scene.distractors, scene.missing): re-derived on resume.
+        **open_world,
+        # Every achievable object in place, and every distractor where it should be.
+        "success": all(o["success"] for o in objects) and episode_open_world_ok(open_world),
         "steps": int(env.steps),
         "moves": len(result.events),
-        "buffer_moves": sum(1 for e in result.events if e.get("goal") is None),
+        "buffer_moves": sum(1 for e in result.events if e.get("goal") is None and not e.get("bin")),
+        "bin_moves": sum(1 for e in result.events if e.get("bin")),
         "grasp_attempts": int(sum(result.attempts.values())),
         "grasp_failures": int(sum(result.failures.values())),
         "events": result.events,

@@ -39,7 +39,8 @@ class PolicyResult:
     """What the policy did.
 
     Attributes:
-        events: one dict per executed move (object, goal or buffer, grasp, outcome).
+        events: one dict per executed move (object, goal or buffer, grasp, outcome, ``steps``: its first and
+            last physics step).
         skipped: source index → why it was not put on its goal.
         attempts: source index → grasp attempts.
         failures: source index → failed attempts (missed grasps, misplaced objects).
@@ -157,10 +158,12 @@ class RearrangePolicy:
                 deferred.add(mv.obj)
                 continue
             moves += 1
+            first_step = env.steps
             event = self._execute(mv, masks[mv.obj], located[mv.obj],
                                   goal_located[mv.goal] if mv.goal is not None else None, res)
             # Look again: follow every object to where it is now.
             env.home()
+            event["steps"] = [int(first_step), int(env.steps)]  # the physics steps of this move (the video's caption)
             obs = env.observe()
             res.last = obs
             with env.timer.time("perception"):

@@ -14,7 +14,6 @@ import json
 import logging
 import time
 from collections import Counter
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,13 +29,15 @@ from objm.errors import ConfigError, ObjmError
 from objm.io.atomic import append_line, read_appended_records
 from objm.protocols import ModelBacked
 from objm.registry import unknown_message
-from objm.runs.header import results_header
+from objm.runs.header import results_header, weights_identity
 from objm.runs.resume import seal as seal_record
 from objm.runs.rundir import RESULTS_SCHEMA_VERSION, RunDir
 from objm_robots.episode import STAGES, run_episode
-from objm_robots.pictures import save_matches, save_overview, save_rollout
+from objm_robots.pictures import goal_marks, rollout_captions, save_matches, save_overview, save_rollout
 from objm_robots.table3 import paper_row
-from objm_robots.tasks.rearrange import RearrangeTask
+from objm_robots.tasks.open_world_metrics import (open_world_failures, open_world_note, summarise_open_world,
+                                                  verify_open_world)
+from objm_robots.tasks.rearrange import TASK_KEYS, RearrangeTask
 from objm_robots.world.occlusion import OCCLUDED_BELOW
 
 __all__ = ["run_rearrangement", "read_episodes", "summarise", "build_task", "scene_keys", "EPISODES"]
@@ -66,7 +67,8 @@ def _verify_episode(record: dict[str, Any]) -> str | None:
     if record.get("n_objects") != len(objects) \
             or record.get("objects_in_place") != sum(bool(o.get("success")) for o in objects if isinstance(o, dict)):
         return "object counts do not add up"
-    return None
+    # Distractors and missing goal objects: their outcomes and counts re-derived from the matching and the moves.
+    return verify_open_world(record)
 
 
 def read_episodes(path: Path, seal: tuple[str, dict[str, Any]] | None = None) -> dict[int, dict[str, Any]]:
@@ -88,8 +90,9 @@ def read_episodes(path: Path, seal: tuple[str, dict[str, Any]] | None = None) ->
                                verify=_verify_episode, what="episode")
 
 
-#: The scene group's options: the task's constructor keywords but ``success_cm`` (a top-level knob).
-_NOT_SCENE = ("success_cm",)
+#: The scene group's options: the task's constructor keywords but ``success_cm`` (a top-level knob)
+#: and the ``task`` group's (:data:`~objm_robots.tasks.rearrange.TASK_KEYS`).
+_NOT_SCENE = ("success_cm", *TASK_KEYS)
 
 
 def scene_keys() -> list[str]:
@@ -98,25 +101,33 @@ def scene_keys() -> list[str]:
     return [k for k in params if k not in _NOT_SCENE]
 
 
+def _group(cfg: DictConfig, group: str, known: list[str] | tuple[str, ...], where: str) -> dict[str, Any]:
+    """A config group's node as a dict, its keys checked (an unknown one: one line, with the closest key)."""
+    node = OmegaConf.to_container(cfg[group], resolve=True) if cfg.get(group) is not None else {}
+    assert isinstance(node, dict)
+    unknown = sorted(str(k) for k in set(node) - set(known))
+    if unknown:
+        raise ConfigError(unknown_message(f"{group} setting", unknown[0], list(known)), hint=f"the keys of {where}")
+    return node
+
+
 def build_task(cfg: DictConfig) -> RearrangeTask:
-    """The task of the ``scene`` group (checked against :class:`RearrangeTask`'s signature) and ``success_cm``.
+    """The task of the ``scene`` and ``task`` groups (checked against :class:`RearrangeTask`'s signature)
+    and ``success_cm``.
 
     Raises:
-        ConfigError: an unknown scene key (one line, with the closest key), or a value the
-            task refuses (one line naming ``scene.KEY``).
+        ConfigError: an unknown scene or task key (one line, with the closest key), or a value the
+            task refuses (one line naming ``scene.KEY`` or ``task.KEY``).
     """
-    scene = OmegaConf.to_container(cfg.scene, resolve=True) if cfg.get("scene") is not None else {}
-    assert isinstance(scene, dict)
-    known = scene_keys()
-    unknown = sorted(str(k) for k in set(scene) - set(known))
-    if unknown:
-        raise ConfigError(unknown_message("scene setting", unknown[0], known), hint="the keys of conf/scene/tabletop.yaml")
+    scene = _group(cfg, "scene", scene_keys(), "conf/scene/tabletop.yaml")
+    task = _group(cfg, "task", TASK_KEYS, "conf/task/rearrange.yaml")
     try:
-        return RearrangeTask(success_cm=cfg.get("success_cm", 3.0), **scene)
+        return RearrangeTask(success_cm=cfg.get("success_cm", 3.0), **scene, **task)
     except ObjmError:
         raise
     except (TypeError, ValueError) as exc:  # a value of the wrong type: say which, in one line
         check_arguments("scene", "tabletop", RearrangeTask, scene)
+        check_arguments("task", "rearrange", RearrangeTask, task)
         raise ConfigError(f"invalid scene config: {' '.join(str(exc).split())}") from exc
 
 
@@ -212,13 +223,13 @@ def _resume(rd: RunDir, resolved: dict[str, Any], overrides: list[str],
 def _run_episodes(rd: RunDir, parts: _Parts, knobs: _Knobs, records: dict[int, dict[str, Any]],
                   seal: tuple[str, dict[str, Any]], show_progress: bool) -> None:
     """Run every episode not in ``records`` (adding it there and to ``episodes.jsonl`` as it ends)."""
-    from objm.console import progress
+    from objm.runs.progress import Stages
 
     path = rd.path / EPISODES
-    bar = progress()
-    job = bar.add_task("rearranging", total=knobs.episodes, completed=min(len(records), knobs.episodes))
     try:
-        with bar if show_progress else nullcontext():
+        with Stages(show=show_progress) as stages:
+            episodes = stages.stage("episodes", total=knobs.episodes, unit="episodes",
+                                    done=min(len(records), knobs.episodes)).start()
             for i in range(knobs.episodes):
                 if i in records:
                     continue
@@ -227,27 +238,44 @@ def _run_episodes(rd: RunDir, parts: _Parts, knobs: _Knobs, records: dict[int, d
                 _save_pictures(rd.path / f"episode_{i:03d}", i, rec, art, parts, knobs)
                 append_line(path, json.dumps(seal_record(rec, *seal), separators=(",", ":")))
                 records[i] = rec
-                bar.update(job, advance=1)
+                episodes.advance(1, objects_in_place=rec["objects_in_place"],
+                                 correct_matches=rec["matching"]["correct"])
     except KeyboardInterrupt:
-        log.warning("interrupted: %d episode(s) saved in %s; rerun with hydra.run.dir=%s to resume",
-                    len(records), path, rd.path)
+        from objm.runs.runlog import resume_hint
+
+        log.warning("interrupted: %d episode(s) saved in %s; %s to resume", len(records), path, resume_hint(rd.path))
         raise
     finally:
         parts.env.close()
 
 
 def _save_pictures(folder: Path, i: int, rec: dict[str, Any], art: Any, parts: _Parts, knobs: _Knobs) -> None:
-    """``episode_NNN/``: the overview and matches pictures (``pictures``), the rollout videos (``record``)."""
+    """``episode_NNN/``: the overview and matches pictures (``pictures``), the rollout videos (``record``).
+
+    The final panel of the overview marks each object's goal with its error; every frame of
+    the rollout says its step, the arm's stage and the object being moved; with random
+    weights every picture says so.
+    """
+    random = weights_identity(parts.matcher) == "random"
     if knobs.pictures:
         title = (f"episode {i}: {rec['objects_in_place']}/{rec['n_objects']} objects within "
                  f"{parts.task.success_m * 100:g} cm, matching {rec['matching']['correct']}/"
-                 f"{rec['matching']['valid']}{_occlusion_note(rec)}")
-        save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title)
-        save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct)
+                 f"{rec['matching']['valid']}{_occlusion_note(rec)}{open_world_note(rec)}")
+        objects = rec["objects"]
+        marks = None if art.goal_centres is None or art.final_centres is None else goal_marks(
+            art.final.camera, art.goal_centres, art.final_centres, [o["label"] for o in objects],
+            [o["error_cm"] for o in objects], [o["success"] for o in objects])
+        save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title, marks=marks,
+                      success_cm=parts.task.success_m * 100, random_weights=random)
+        save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct,
+                     random_weights=random)
     if knobs.record:
-        save_rollout(folder / f"rollout.{knobs.fmt}", art.frames, fps=parts.env.video_fps)
+        captions = rollout_captions(art.frame_steps, art.frame_stages, rec.get("events", []),
+                                    [c.label for c in art.source], [c.label for c in art.target])
+        save_rollout(folder / f"rollout.{knobs.fmt}", art.frames, fps=parts.env.video_fps,
+                     captions=captions if len(captions) == len(art.frames) else None, random_weights=random)
         # robot.wrist_camera=true: one wrist view above each object before its grasp.
-        save_rollout(folder / f"wrist.{knobs.fmt}", art.wrist, fps=1.0)
+        save_rollout(folder / f"wrist.{knobs.fmt}", art.wrist, fps=1.0, random_weights=random)
 
 
 def _results(cfg: DictConfig, parts: _Parts, knobs: _Knobs, records: dict[int, dict[str, Any]], *, reused: int,
@@ -289,6 +317,7 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
     seconds = {k: round(sum(r["seconds"].get(k, 0.0) for r in records), 3) for k in (*STAGES, "total")}
     failures = Counter(_reason(o["failure"]) for r in records for o in r["objects"] if o["failure"])
     failures.update(f"matching failed: {r['matching']['error']}" for r in records if r["matching"].get("error"))
+    failures.update(open_world_failures(records))
     n = len(records)
     occluded = [r.get("occluded_objects", 0) for r in records]
     return {
@@ -308,6 +337,9 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
             "episodes_with_occlusion": sum(k > 0 for k in occluded),
             "occluded_in_place": sum(bool(o["success"]) for r in records for o in r["objects"]
                                      if _occluded(o)),
+            # scene.distractors / scene.missing (objects above are the achievable ones), and the matching's
+            # open-world figures, all re-derived from each record's objects, matching and moves.
+            **summarise_open_world(records),
         },
         "n_problems": n,  # one matching problem per episode (results readers expect it)
         "episodes": n,
@@ -317,12 +349,16 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
         "setting": task.setting,
         "n_objects": list(task.n_range) if task.n_range[0] != task.n_range[1] else task.n_range[0],
         "rearrangements_per_goal": task.rearrangements_per_goal,
+        "distractors": _span(task.distractors),
+        "missing": _span(task.missing),
+        "clear_distractors": task.clear_distractors,
         "success_cm": task.success_m * 100,
         "steps": sum(r["steps"] for r in records),
         "grasp_attempts": sum(r["grasp_attempts"] for r in records),
         "grasp_failures": sum(r["grasp_failures"] for r in records),
         "moves": sum(r["moves"] for r in records),
         "buffer_moves": sum(r["buffer_moves"] for r in records),
+        "bin_moves": sum(r.get("bin_moves", 0) for r in records),
         "failures": dict(failures.most_common()),
         "per_episode": [{
             "episode": r["episode"], "success": r["success"], "matching_correct": r["matching"]["correct"],
@@ -331,9 +367,17 @@ def summarise(records: list[dict[str, Any]], task: RearrangeTask) -> dict[str, A
             "occluded_objects": r.get("occluded_objects", 0),
             "objects": [{"label": o["label"], "error_cm": o["error_cm"], "success": o["success"],
                          "visible_fraction": o.get("visible_fraction")} for o in r["objects"]],
+            "distractors": [{"label": d["label"], "outcome": d["outcome"], "displacement_cm": d["displacement_cm"]}
+                            for d in r.get("distractors") or []],
+            "missing": [{"label": m["label"], "reported": m["reported"]} for m in r.get("missing") or []],
         } for r in records],
         "timings_s": {**seconds, "per_episode": round(seconds["total"] / n, 3) if n else None},
     }
+
+
+def _span(span: tuple[int, int]) -> int | list[int]:
+    """A count as configured: ``k``, or ``[low, high]``."""
+    return span[0] if span[0] == span[1] else list(span)
 
 
 def _occluded(obj: dict[str, Any]) -> bool:

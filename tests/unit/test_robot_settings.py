@@ -91,11 +91,12 @@ def test_bad_settings_are_one_line_errors_naming_the_robot_key(kwargs, message):
 # ---------------------------------------------------------------------------- the scene group
 def test_scene_group_equals_the_task_signature():
     from objm_robots.runner import scene_keys
-    from objm_robots.tasks.rearrange import RearrangeTask
+    from objm_robots.tasks.rearrange import TASK_KEYS, RearrangeTask
 
     data = load_yaml(ROOT / "conf" / "scene" / "tabletop.yaml")
     params = inspect.signature(RearrangeTask).parameters
-    assert list(data) == scene_keys() == [k for k in params if k != "success_cm"]
+    # The task group (conf/task/rearrange.yaml) holds the rest: tests/unit/test_rearrange_open_world.py.
+    assert list(data) == scene_keys() == [k for k in params if k not in ("success_cm", *TASK_KEYS)]
     assert all(data[k] == params[k].default for k in data)
     rearrange = load_yaml(ROOT / "conf" / "rearrange.yaml")
     assert {"scene": "tabletop"} in rearrange["defaults"] and "scene" not in rearrange
@@ -149,6 +150,61 @@ def test_the_panda_satisfies_the_backend_contract_before_and_after_reset():
     try:
         env.reset(task.catalogue, task.table)
         assert isinstance(env, RobotBackend) and env.table is task.table and env.failure is None
-        assert env.video_fps == pytest.approx(5.0)
+        assert env.video_fps == pytest.approx(2.5)  # a frame every 96 steps of 1/240 s
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------------------- speed settings (issue 17, goal 6)
+@pytest.mark.parametrize("kwargs, message", [
+    ({"solver_iterations": 0}, r"robot.solver_iterations=0 must be a positive integer \(objm's earlier default: "
+                               r"robot.solver_iterations=100\)"),
+    ({"solver_iterations": 2.5}, r"robot.solver_iterations=2.5 must be a positive integer"),
+    ({"solver_residual_threshold": -1.0}, r"robot.solver_residual_threshold=-1.0 must be a number >= 0 \(objm's "
+                                          r"earlier behaviour: robot.solver_residual_threshold=1e-7\)"),
+    ({"solver_residual_threshold": "small"}, r"robot.solver_residual_threshold='small' must be a number >= 0"),
+    ({"sleeping": "yes"}, r"robot.sleeping='yes' must be true or false"),
+    ({"ik_half_turns": "one"}, r"robot.ik_half_turns='one' is not valid; use one of: nearer, both"),
+    ({"ik_waypoint_restarts": 0}, r"robot.ik_waypoint_restarts=0 must be an integer from 1 to 12 \(12: objm's "
+                                  r"earlier behaviour\)"),
+    ({"ik_waypoint_restarts": 13}, r"robot.ik_waypoint_restarts=13 must be an integer from 1 to 12"),
+    ({"ik_waypoint_restarts": True}, r"robot.ik_waypoint_restarts=True must be an integer from 1 to 12"),
+])
+def test_bad_speed_settings_are_one_line_errors_naming_the_robot_key(kwargs, message):
+    from objm_robots.panda.env import PandaEnv
+    from objm_robots.panda.settings import PandaSettings
+
+    with pytest.raises(ConfigError, match=message) as info:
+        PandaSettings.from_flat(**kwargs)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ConfigError, match=message):
+        PandaEnv(**kwargs)
+
+
+def test_the_speed_settings_default_to_the_fast_ones_and_the_earlier_ones_stay_reachable():
+    from objm_robots.panda.settings import EARLIER_SPEED_SETTINGS, PandaSettings
+
+    now = PandaSettings()
+    assert (now.physics.solver_iterations, now.physics.solver_residual_threshold, now.physics.sleeping) == \
+        (100, 1e-4, True)
+    assert (now.motion.ik_half_turns, now.motion.ik_waypoint_restarts) == ("nearer", 2)
+    before = PandaSettings.from_flat(**EARLIER_SPEED_SETTINGS)
+    assert (before.physics.solver_iterations, before.physics.solver_residual_threshold, before.physics.sleeping,
+            before.motion.ik_half_turns, before.motion.ik_waypoint_restarts) == (100, 1e-7, False, "both", 12)
+    # Each earlier value differs from today's default (else it would not belong in the list), and
+    # nothing but these keys differs between the two.
+    flat_now, flat_before = now.flat(), before.flat()
+    assert {k for k in flat_now if flat_now[k] != flat_before[k]} == set(EARLIER_SPEED_SETTINGS)
+
+
+def test_the_earlier_speed_settings_are_command_line_overrides():
+    from objm.config.compose import compose
+
+    from objm_robots.panda.settings import EARLIER_SPEED_SETTINGS, PandaSettings
+
+    overrides = [f"robot.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in EARLIER_SPEED_SETTINGS.items()]
+    robot = dict(compose("rearrange", overrides).robot)
+    assert robot.pop("_name_") == "pybullet_panda"
+    robot["device"] = None  # ${device}: the run's device knob
+    settings = PandaSettings.from_flat(**robot)
+    assert {k: settings.flat()[k] for k in EARLIER_SPEED_SETTINGS} == EARLIER_SPEED_SETTINGS

@@ -24,7 +24,7 @@ from objm_robots.panda.gripper import MAX_WIDTH, Gripper
 from objm_robots.panda.motion import DEFAULT_TIME_LIMIT, Motion
 from objm_robots.panda.primitives import PandaPrimitives
 from objm_robots.panda.robot import PandaArm
-from objm_robots.panda.settings import GRASPS, PandaSettings
+from objm_robots.panda.settings import GRASPS, SLEEP_BELOW, PandaSettings
 from objm.runs.timer import StageTimer
 from objm_robots.world import Catalogue, Render, Table, World
 from objm_robots.world.occlusion import visible_fractions
@@ -66,12 +66,18 @@ class PandaEnv(PandaPrimitives):
         approach_speed: float = 0.15,
         transit_speed: float = 0.5,
         safe_height: float = 0.25,
-        video_size: Sequence[int] = (320, 240),
-        video_every: int = 48,
+        video_size: Sequence[int] = (640, 480),
+        video_every: int = 96,
         grasp: str = "antipodal",
         ggcnn_weights: str | None = None,
         device: str | None = None,
         move_time_limit: float = DEFAULT_TIME_LIMIT,
+        video_view: str = "overhead",
+        video_fov: float = 28.0,
+        sleeping: bool = True,
+        ik_half_turns: str = "nearer",
+        ik_waypoint_restarts: int = 2,
+        solver_residual_threshold: float = 1e-4,
     ) -> None:
         args = dict(locals())
         del args["self"]
@@ -105,6 +111,12 @@ class PandaEnv(PandaPrimitives):
         self.record = False
         self.frames: list[np.ndarray] = []
         self.wrist_frames: list[np.ndarray] = []
+        #: Per video frame, the physics step it shows and the arm's stage then (:attr:`stage`).
+        self.frame_steps: list[int] = []
+        self.frame_stages: list[str] = []
+        #: What the arm is doing (``settle``, ``approach``, ``descend``, ``grasp``, ``lift``, ``carry``,
+        #: ``lower``, ``release``, ``retreat``, ``home``), set by the primitives, shown on the rollout video.
+        self.stage = "settle"
         self._objects: list[int] = []
         self._offsets: dict[int, np.ndarray] = {}
         self._failure: str | None = None
@@ -127,12 +139,15 @@ class PandaEnv(PandaPrimitives):
         self.timer = StageTimer()
         self.steps = 0
         self.record, self.frames, self.wrist_frames = bool(record), [], []
+        self.frame_steps, self.frame_stages, self.stage = [], [], "settle"
         # The EGL plugin renders only bodies created after it is loaded: load it first.
         world = World(catalogue, table, mesh_mass_at_centre=True,
                       on_connect=load_egl if self.renderer == "egl" else None)
         cid = world.client
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.time_step, numSolverIterations=self.settings.physics.solver_iterations,
+        phys = self.settings.physics
+        p.setPhysicsEngineParameter(fixedTimeStep=self.time_step, numSolverIterations=phys.solver_iterations,
+                                    solverResidualThreshold=phys.solver_residual_threshold,
                                     deterministicOverlappingPairs=1, physicsClientId=cid)
         p.changeDynamics(world.table_body, -1, lateralFriction=self.settings.physics.object_friction, physicsClientId=cid)
         self.world = world
@@ -142,8 +157,10 @@ class PandaEnv(PandaPrimitives):
                                friction=self.settings.gripper.finger_friction)
         self.camera = overhead_camera(self.image_size, self.settings.camera.camera_height, self.settings.camera.fov,
                                       table.top_z)
-        self.video_camera = video_camera(self.settings.camera.video_size, table.top_z)
-        self.motion = Motion(self, time_limit=self.settings.motion.move_time_limit)
+        self.video_camera = self._video_camera(table.top_z)
+        self.motion = Motion(self, time_limit=self.settings.motion.move_time_limit,
+                             half_turns=self.settings.motion.ik_half_turns,
+                             waypoint_restarts=self.settings.motion.ik_waypoint_restarts)
         self._objects = []
         self._offsets = {}
         self._failure = None
@@ -182,6 +199,13 @@ class PandaEnv(PandaPrimitives):
         or a pick missed without a refused move)."""
         return self._failure
 
+    def _video_camera(self, top_z: float) -> Any:
+        """The rollout video's camera (``robot.video_view``): overhead, cropped to the table, or oblique."""
+        cam = self.settings.camera
+        if cam.video_view == "oblique":
+            return video_camera(cam.video_size, top_z)
+        return overhead_camera(cam.video_size, cam.camera_height, cam.video_fov, top_z)
+
     @property
     def video_fps(self) -> float:
         """Frames per simulated second of the rollout video (``record=true``)."""
@@ -214,6 +238,11 @@ class PandaEnv(PandaPrimitives):
             p.changeDynamics(body, -1, mass=m, localInertiaDiagonal=inertia, lateralFriction=self.settings.physics.object_friction,
                              rollingFriction=self.settings.physics.rolling_friction, spinningFriction=self.settings.physics.rolling_friction,
                              restitution=0.0, linearDamping=0.1, angularDamping=0.1, physicsClientId=cid)
+            if self.settings.physics.sleeping:
+                # Awake now (a body re-posed while asleep would hang where it was put), and free to
+                # fall asleep once still (robot.sleeping); the arm never sleeps, so whatever it touches wakes.
+                awake = p.ACTIVATION_STATE_ENABLE_SLEEPING | p.ACTIVATION_STATE_WAKE_UP
+                p.changeDynamics(body, -1, activationState=awake, sleepThreshold=SLEEP_BELOW ** 2, physicsClientId=cid)
         self._objects = sorted(active)
 
     def step(self, n: int = 1) -> None:
@@ -226,6 +255,8 @@ class PandaEnv(PandaPrimitives):
             self.steps += 1
             if self.record and self.steps % self.video_every == 0:
                 self.frames.append(self.render(self.video_camera, shadows=False).rgb)
+                self.frame_steps.append(self.steps)
+                self.frame_stages.append(self.stage)
 
     def settle(self, seconds: float = 0.5, *, until_still: bool = True) -> None:
         """Step physics until the objects are still (or ``seconds`` have passed)."""

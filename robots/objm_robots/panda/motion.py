@@ -21,10 +21,13 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from objm_robots.panda.robot import IK_RESTARTS
+
 if TYPE_CHECKING:  # pragma: no cover
     from objm_robots.panda.env import PandaEnv
+    from objm_robots.panda.robot import PandaArm
 
-__all__ = ["Motion", "MAX_WAYPOINTS", "DEFAULT_TIME_LIMIT"]
+__all__ = ["Motion", "line_waypoints", "MAX_WAYPOINTS", "DEFAULT_TIME_LIMIT"]
 
 _WAYPOINT_M = 0.02
 #: Waypoints of one hand line at most (4 m at 2 cm: farther than the arm reaches).
@@ -41,15 +44,24 @@ class Motion:
     Args:
         env: the environment (its arm, timer and :meth:`~PandaEnv.step`).
         time_limit: longest move (simulated seconds); a longer one is refused.
+        half_turns: ``robot.ik_half_turns`` (``nearer`` or ``both``), passed to
+            :meth:`~objm_robots.panda.robot.PandaArm.ik` for every waypoint.
+        waypoint_restarts: ``robot.ik_waypoint_restarts``: solver restarts of a line's
+            intermediate waypoints, each seeded with the one before; the last waypoint (where
+            the arm comes to rest) always gets :data:`~objm_robots.panda.robot.IK_RESTARTS`, and
+            so does an intermediate one that fewer restarts do not reach.
 
     Attributes:
         failure: why the last refused or unreachable move failed (None while none has;
             the caller may reset it).
     """
 
-    def __init__(self, env: "PandaEnv", time_limit: float = DEFAULT_TIME_LIMIT) -> None:
+    def __init__(self, env: "PandaEnv", time_limit: float = DEFAULT_TIME_LIMIT, half_turns: str = "both",
+                 waypoint_restarts: int = IK_RESTARTS) -> None:
         self.env = env
         self.time_limit = float(time_limit)
+        self.half_turns = half_turns
+        self.waypoint_restarts = int(waypoint_restarts)
         self.failure: str | None = None
 
     def _refuse(self, why: str) -> bool:
@@ -89,18 +101,20 @@ class Motion:
         n = max(1, int(math.ceil(max(dist / _WAYPOINT_M, turn / 0.2))))
         if n > MAX_WAYPOINTS:
             return self._refuse(f"the move needs {n} waypoints (at most {MAX_WAYPOINTS})")
-        qs = [arm.joints()]
-        for i in range(1, n + 1):
-            s = i / n
-            res = arm.ik(start + (goal - start) * s, yaw0 + (yaw1 - yaw0) * s, seed=qs[-1])
-            if not res.ok():
-                env.timer.add("planning", time.perf_counter() - t0)
-                return self._refuse(f"waypoint {i}/{n} towards {np.round(goal, 4).tolist()} is out of reach")
-            qs.append(res.q)
-        env.timer.add("planning", time.perf_counter() - t0)
+        qs, missed = line_waypoints(arm, start, goal, yaw0, yaw1, n, arm.joints(), half_turns=self.half_turns,
+                                    restarts=self.waypoint_restarts)
+        self._timed(t0)
+        if missed is not None:
+            return self._refuse(f"waypoint {missed}/{n} towards {np.round(goal, 4).tolist()} is out of reach")
         self._follow(np.array(qs), duration)
         self._converge(qs[-1], goal)
         return True
+
+    def _timed(self, t0: float) -> None:
+        """Count the seconds since ``t0`` as planning, and as its inverse-kinematics part ``ik``."""
+        seconds = time.perf_counter() - t0
+        self.env.timer.add("planning", seconds)
+        self.env.timer.add("ik", seconds)
 
     def joints(self, q: Sequence[float], speed: float = 1.0) -> bool:
         """Move in joint space to ``q`` (peak joint speed ``speed`` rad/s).
@@ -148,6 +162,43 @@ class Motion:
                 close = goal is None or float(np.linalg.norm(arm.grasp_pose()[0] - goal)) < 1.5e-3
                 if err < 2e-3 and close:
                     return
+
+
+def line_waypoints(arm: "PandaArm", start: np.ndarray, goal: np.ndarray, yaw0: float, yaw1: float, n: int,
+                   seed: np.ndarray, *, half_turns: str = "both", restarts: int = IK_RESTARTS
+                   ) -> tuple[list[np.ndarray], int | None]:
+    """The joint angles of a hand line's ``n`` waypoints, each solved seeded with the one before.
+
+    Waypoint ``i`` puts the grasp point at ``start + (goal - start) * i / n`` with the fingers
+    closing along ``yaw0 + (yaw1 - yaw0) * i / n``.
+
+    Args:
+        arm: the arm (its :meth:`~objm_robots.panda.robot.PandaArm.ik`).
+        start, goal: the line's ends (world metres).
+        yaw0, yaw1: the closing direction at its ends (radians).
+        n: waypoints (at least 1).
+        seed: joint angles the first waypoint starts from (the arm's, where the line starts).
+        half_turns: ``robot.ik_half_turns`` (``nearer`` or ``both``).
+        restarts: ``robot.ik_waypoint_restarts``: solver restarts of the waypoints before the
+            last; the last one, and one that fewer restarts do not reach, gets
+            :data:`~objm_robots.panda.robot.IK_RESTARTS`.
+
+    Returns:
+        ``(qs, missed)``: ``qs`` is ``[seed, q_1, …]`` up to the last waypoint reached, and
+        ``missed`` the 1-based index of the first waypoint out of reach, or None (all reached).
+    """
+    qs = [np.asarray(seed, dtype=np.float64)]
+    for i in range(1, n + 1):
+        s = i / n
+        point, closing = start + (goal - start) * s, yaw0 + (yaw1 - yaw0) * s
+        tries = IK_RESTARTS if i == n else min(int(restarts), IK_RESTARTS)
+        res = arm.ik(point, closing, seed=qs[-1], iterations=tries, half_turns=half_turns)
+        if not res.ok() and tries < IK_RESTARTS:
+            res = arm.ik(point, closing, seed=qs[-1], half_turns=half_turns)
+        if not res.ok():
+            return qs, i
+        qs.append(res.q)
+    return qs, None
 
 
 def _closing_yaw(orn: Sequence[float]) -> float:

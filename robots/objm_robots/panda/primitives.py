@@ -23,6 +23,7 @@ class PandaPrimitives:
 
     def home(self) -> bool:
         """Move the arm to its tucked pose, out of the overhead camera's view (False if refused)."""
+        self.stage = "home"
         return self.motion.joints(HOME, speed=1.5)
 
     def pick(self, position: Sequence[float], yaw: float, opening: float) -> bool:
@@ -50,16 +51,22 @@ class PandaPrimitives:
         x, y, z = (float(v) for v in position)
         top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
         approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
+        # ``stage`` names each part of the move on the rollout video's frames.
+        self.stage = "approach"
         self.gripper.open(min(MAX_WIDTH, opening))
         if not self.motion.line((x, y, top), yaw, transit):
             return False
         if self.settings.camera.wrist_camera:
             self.wrist_frames.append(self.observe_wrist().rgb)
+        self.stage = "descend"
         if not self.motion.line((x, y, z), yaw, approach):
+            self.stage = "lift"
             self.motion.line((x, y, top), yaw, approach)
             return False
+        self.stage = "grasp"
         self.gripper.close()
         self._wait_fingers()
+        self.stage = "lift"
         self.motion.line((x, y, top), yaw, approach)
         return self.holding()
 
@@ -77,6 +84,7 @@ class PandaPrimitives:
         """
         placed = self._place(position, yaw, release_width)
         if not placed:
+            self.stage = "release"
             self.gripper.open()  # type: ignore[union-attr]
             self.settle(0.3, until_still=False)
         self._failure = self.motion.failure
@@ -88,12 +96,16 @@ class PandaPrimitives:
         x, y, z = (float(v) for v in position)
         top = self.world.table.top_z + self.settings.motion.safe_height  # type: ignore[union-attr]
         approach, transit = self.settings.motion.approach_speed, self.settings.motion.transit_speed
+        self.stage = "carry"
         if not self.motion.line((x, y, top), yaw, transit):
             return False
+        self.stage = "lower"
         if not self.motion.line((x, y, z), yaw, approach):
             return False
+        self.stage = "release"
         self.gripper.open(min(MAX_WIDTH, release_width))
         self._wait_fingers(0.4)
+        self.stage = "retreat"
         self.motion.line((x, y, top), yaw, approach)
         return True
 

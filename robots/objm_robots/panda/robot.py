@@ -19,7 +19,8 @@ import numpy as np
 from objm_robots.world.quiet_pybullet import pybullet as p
 import pybullet_data
 
-__all__ = ["PandaArm", "IKResult", "PANDA_URDF", "ARM_JOINTS", "FINGER_JOINTS", "GRASP_LINK", "HAND_LINK"]
+__all__ = ["PandaArm", "IKResult", "IK_RESTARTS", "PANDA_URDF", "ARM_JOINTS", "FINGER_JOINTS", "GRASP_LINK",
+           "HAND_LINK"]
 
 PANDA_URDF = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
 #: Revolute arm joints (panda_joint1..7).
@@ -38,6 +39,9 @@ _RANGES = tuple(u - lo for lo, u in zip(_LOWER, _UPPER))
 _MOVABLE = ARM_JOINTS + FINGER_JOINTS
 #: Torque limits of the URDF (N·m): the position servos may use all of it.
 ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+#: Outer restarts of one inverse-kinematics solve (:meth:`PandaArm.ik`'s default): the first half
+#: with the null-space solver, the rest with the plain one.
+IK_RESTARTS = 12
 #: A tucked configuration: hand high above the robot's base, out of the overhead camera's view.
 HOME = (0.0, -1.1, 0.0, -2.7, 0.0, 1.75, math.pi / 4)
 # A hand-pointing-down configuration that IK's null space pulls towards (joint 1 and 7 are
@@ -134,11 +138,11 @@ class PandaArm:
 
     # ---------------------------------------------------------------- kinematics
     def ik(self, position: Sequence[float], yaw: float, seed: Sequence[float] | None = None,
-           iterations: int = 12) -> IKResult:
+           iterations: int = IK_RESTARTS, half_turns: str = "both") -> IKResult:
         """Joint angles that put the grasp-target link at ``position``, pointing down at ``yaw``.
 
-        The gripper is symmetric under a half turn, so both ``yaw`` and ``yaw + π`` are
-        tried and the solution nearer the seed (within the joint limits) wins.
+        The gripper is symmetric under a half turn, so ``yaw`` and ``yaw + π`` are both
+        targets; the solution nearer the seed (within the joint limits) wins.
 
         Args:
             position: world target of the grasp point (metres).
@@ -146,6 +150,12 @@ class PandaArm:
             seed: joint angles to start from (default: the arm's current ones).
             iterations: outer solver restarts from the previous solution (each at most
                 100 solver iterations, so a solve is bounded).
+            half_turns: ``both``: solve both half turns and keep the one nearer the seed;
+                ``nearer``: solve only the half turn whose hand orientation is nearer the
+                seed's, and fall back to ``both`` when it misses. On a hand line the seed is
+                the previous waypoint, 2 cm away, and the other half turn needs the wrist
+                turned by π, so ``both`` keeps the nearer one too: half the solves for the
+                same joint targets (every waypoint of a 6-object episode, and the tests' lines).
 
         Returns:
             The best :class:`IKResult`; a non-finite ``position``, ``yaw`` or ``seed`` gets
@@ -158,9 +168,20 @@ class PandaArm:
             # pybullet's null-space solver never returns on a NaN target: refuse it here.
             return IKResult(q=np.where(np.isfinite(seed_q), seed_q, 0.0), position_error=math.inf,
                             orientation_error=math.inf)
+        solved: dict[int, IKResult] = {}
+
+        def turn(k: int) -> IKResult:  # the solve of half turn k (0: yaw, 1: yaw + π), once
+            if k not in solved:
+                solved[k] = self._solve(pos, _wrap(yaw + k * math.pi), seed_q, iterations)
+            return solved[k]
+
+        if half_turns == "nearer":
+            first = turn(self._nearer_half_turn(seed_q, yaw))
+            if first.ok():
+                return first
         best: IKResult | None = None
-        for y in (yaw, yaw + math.pi):
-            res = self._solve(pos, _wrap(y), seed_q, iterations)
+        for k in (0, 1):
+            res = turn(k)
             if best is None or _score(res, seed_q) < _score(best, seed_q):
                 best = res
         assert best is not None
@@ -173,6 +194,15 @@ class PandaArm:
                 if _score(res, seed_q) < _score(best, seed_q):
                     best = res
         return best
+
+    def _nearer_half_turn(self, seed: np.ndarray, yaw: float) -> int:
+        """0 if the top-down hand at ``yaw`` is nearer the seed's hand orientation than at ``yaw + π``, else 1."""
+        cid, body = self._ik_client, self._ik_body
+        for j, a in zip(_MOVABLE, list(seed) + [0.02, 0.02]):
+            p.resetJointState(body, j, float(a), physicsClientId=cid)
+        orn = np.array(p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[5])
+        near = [abs(float(np.dot(orn, top_down(_wrap(yaw + k * math.pi))))) for k in (0, 1)]
+        return 0 if near[0] >= near[1] else 1
 
     def _rest(self, pos: np.ndarray, yaw: float) -> list[float]:
         """The null-space rest pose for a target: joint 1 faces it, joint 7 turns the hand to yaw."""
@@ -204,7 +234,7 @@ class PandaArm:
                 # A degenerate solve: no solution from here (never fed back to the solver).
                 return IKResult(q=np.asarray(seed, dtype=np.float64), position_error=math.inf,
                                 orientation_error=math.inf)
-            q = [float(np.clip(a, lo, hi)) for a, lo, hi in zip(q, _LOWER, _UPPER)]
+            q = [min(max(a, lo), hi) for a, lo, hi in zip(q, _LOWER, _UPPER)]  # finite: np.clip's values, cheaper
             for j, a in zip(_MOVABLE, q):
                 p.resetJointState(body, j, a, physicsClientId=cid)
             s = p.getLinkState(body, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)

@@ -12,17 +12,34 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
 
 from objm.errors import ConfigError
 from objm_robots.panda.camera import RENDERERS
 from objm_robots.panda.motion import DEFAULT_TIME_LIMIT
+from objm_robots.panda.robot import IK_RESTARTS
 
 __all__ = ["CameraSettings", "PhysicsSettings", "GripperSettings", "MotionSettings", "GraspSettings",
-           "PandaSettings", "GRASPS"]
+           "PandaSettings", "GRASPS", "VIDEO_VIEWS", "IK_HALF_TURNS", "SLEEP_AFTER_S", "SLEEP_BELOW",
+           "EARLIER_SPEED_SETTINGS"]
 
 #: Grasp methods of ``robot.grasp``.
 GRASPS = ("antipodal", "ggcnn")
+#: Views of the rollout video, ``robot.video_view``.
+VIDEO_VIEWS = ("overhead", "oblique")
+#: ``robot.ik_half_turns``: which of the hand's two half turns inverse kinematics solves per waypoint.
+IK_HALF_TURNS = ("nearer", "both")
+#: The physics and inverse-kinematics settings objm shipped before issue 17 (goal 6) made episodes
+#: faster: ``robot.KEY=VALUE`` overrides that bring the earlier behaviour back
+#: (``benchmarks/rearrange_speed.py`` runs them beside the shipped ones).
+EARLIER_SPEED_SETTINGS: Mapping[str, Any] = MappingProxyType({
+    "solver_residual_threshold": 1e-7, "sleeping": False, "ik_half_turns": "both", "ik_waypoint_restarts": 12})
+#: ``robot.sleeping``: an object still for this long (simulated seconds) falls asleep (Bullet's own
+#: timeout for multibodies, which pybullet does not expose) ...
+SLEEP_AFTER_S = 2.0
+#: ... while the norm of its linear and angular velocity (m/s and rad/s together) stays under this.
+SLEEP_BELOW = 0.02
 
 
 def _positive(**values: Any) -> None:
@@ -58,6 +75,11 @@ class CameraSettings:
         wrist_image_size: [width, height] of the wrist camera.
         video_size: [width, height] of the rollout video camera (``record=true``).
         video_every: physics steps between video frames.
+        video_view: ``overhead`` (the overhead camera's pose, cropped to the table by
+            ``video_fov``: the view the robot plans in) or ``oblique`` (from across the table,
+            the robot in view).
+        video_fov: vertical field of view of the ``overhead`` video (degrees; the overhead
+            camera's ``fov`` shows the whole image, a smaller one crops around the table).
     """
 
     renderer: str = "tiny"
@@ -67,17 +89,24 @@ class CameraSettings:
     shadows: bool = True
     wrist_camera: bool = False
     wrist_image_size: tuple[int, int] = (160, 120)
-    video_size: tuple[int, int] = (320, 240)
-    video_every: int = 48
+    video_size: tuple[int, int] = (640, 480)
+    video_every: int = 96
+    video_view: str = "overhead"
+    video_fov: float = 28.0
 
     def __post_init__(self) -> None:
         if self.renderer not in RENDERERS:
             raise ConfigError(f"robot.renderer={self.renderer!r} is not valid; use one of: {', '.join(RENDERERS)}")
-        _positive(camera_height=self.camera_height, fov=self.fov)
+        _positive(camera_height=self.camera_height, fov=self.fov, video_fov=self.video_fov)
+        if self.video_view not in VIDEO_VIEWS:
+            raise ConfigError(f"robot.video_view={self.video_view!r} is not valid; use one of: {', '.join(VIDEO_VIEWS)}")
+        if not float(self.video_fov) < 180:
+            raise ConfigError(f"robot.video_fov={self.video_fov!r} must be under 180 degrees")
         _set(self, image_size=_size(self.image_size, "image_size"), camera_height=float(self.camera_height),
              fov=float(self.fov), shadows=bool(self.shadows), wrist_camera=bool(self.wrist_camera),
              wrist_image_size=_size(self.wrist_image_size, "wrist_image_size"),
-             video_size=_size(self.video_size, "video_size"), video_every=max(1, int(self.video_every)))
+             video_size=_size(self.video_size, "video_size"), video_every=max(1, int(self.video_every)),
+             video_fov=float(self.video_fov))
 
 
 @dataclass(frozen=True)
@@ -86,23 +115,48 @@ class PhysicsSettings:
 
     Attributes:
         time_step: physics time step (seconds); fixed, so episodes are deterministic.
-        solver_iterations: constraint solver iterations per step (more holds grasps stiffer).
+        solver_iterations: most constraint solver iterations per step (more holds grasps stiffer;
+            100 costs about 3 times 10 a step).
+        solver_residual_threshold: the solver stops before ``solver_iterations`` once its
+            least-squares residual (velocity error) is below this (pybullet's
+            ``solverResidualThreshold``): a step with nothing hard to solve stops early, a grasp
+            still gets every iteration it needs. ``1e-7`` (pybullet's default) was objm's earlier
+            behaviour.
         object_friction: lateral friction of the objects (and the table).
         object_mass: mass given to every object (kg), so grasps do not depend on the
             assets' odd URDF masses (the football's is 10 kg).
         rolling_friction: rolling and spinning friction of objects, so balls and lying
             cylinders come to rest where they are put.
+        sleeping: objects that have stayed still for :data:`SLEEP_AFTER_S` seconds (the norm
+            of their linear and angular velocity under :data:`SLEEP_BELOW`) sleep, Bullet's
+            deactivation: no contacts and no solver work for them until something awake touches
+            them (the fingers, a carried object), which wakes them; the arm never sleeps.
+            ``false``: every object is simulated at every step, objm's earlier behaviour (the
+            resting objects' contacts were most of each step's cost).
     """
 
     time_step: float = 1.0 / 240.0
     solver_iterations: int = 100
+    solver_residual_threshold: float = 1e-4
     object_friction: float = 1.0
     object_mass: float = 0.15
     rolling_friction: float = 0.002
+    sleeping: bool = True
 
     def __post_init__(self) -> None:
         _positive(time_step=self.time_step, object_mass=self.object_mass)
+        if isinstance(self.solver_iterations, bool) or not isinstance(self.solver_iterations, int) \
+                or self.solver_iterations < 1:
+            raise ConfigError(f"robot.solver_iterations={self.solver_iterations!r} must be a positive integer "
+                              f"(objm's earlier default: robot.solver_iterations=100)")
+        r = self.solver_residual_threshold
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (math.isfinite(r) and r >= 0):
+            raise ConfigError(f"robot.solver_residual_threshold={r!r} must be a number >= 0 "
+                              f"(objm's earlier behaviour: robot.solver_residual_threshold=1e-7)")
+        if not isinstance(self.sleeping, bool):
+            raise ConfigError(f"robot.sleeping={self.sleeping!r} must be true or false")
         _set(self, time_step=float(self.time_step), solver_iterations=int(self.solver_iterations),
+             solver_residual_threshold=float(self.solver_residual_threshold),
              object_friction=float(self.object_friction), object_mass=float(self.object_mass),
              rolling_friction=float(self.rolling_friction))
 
@@ -141,6 +195,18 @@ class MotionSettings:
         safe_height: height above the table of transit moves (metres).
         move_time_limit: longest arm move (simulated seconds); a longer one, like one to a
             non-finite or unreachable target, fails (the episode records it and goes on).
+        ik_half_turns: the Panda hand looks the same turned by half a turn, so every waypoint
+            of a hand line has two inverse-kinematics targets. ``nearer`` solves the one nearer
+            the seed's hand (the previous waypoint's) and the other only when that one misses;
+            ``both`` solves both at every waypoint and keeps the solution nearer the seed
+            (objm's earlier behaviour: twice the solves, the same joint targets wherever the
+            nearer one reaches).
+        ik_waypoint_restarts: solver restarts (1 to :data:`~objm_robots.panda.robot.IK_RESTARTS`)
+            of a hand line's intermediate waypoints, each seeded with the one before; a line's
+            last waypoint, where the arm comes to rest, always gets ``IK_RESTARTS`` (12), and
+            so does a waypoint that fewer restarts do not reach. The hand follows the same
+            straight line either way; fewer restarts only leave the arm's elbow (the null
+            space) a little nearer the seed. 12: objm's earlier behaviour.
     """
 
     base: tuple[float, float, float] = (-0.52, 0.0, 0.0)
@@ -149,8 +215,17 @@ class MotionSettings:
     transit_speed: float = 0.5
     safe_height: float = 0.25
     move_time_limit: float = DEFAULT_TIME_LIMIT
+    ik_half_turns: str = "nearer"
+    ik_waypoint_restarts: int = 2
 
     def __post_init__(self) -> None:
+        r = self.ik_waypoint_restarts
+        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= IK_RESTARTS:
+            raise ConfigError(f"robot.ik_waypoint_restarts={r!r} must be an integer from 1 to {IK_RESTARTS} "
+                              f"({IK_RESTARTS}: objm's earlier behaviour)")
+        if self.ik_half_turns not in IK_HALF_TURNS:
+            raise ConfigError(f"robot.ik_half_turns={self.ik_half_turns!r} is not valid; use one of: "
+                              f"{', '.join(IK_HALF_TURNS)}")
         _positive(approach_speed=self.approach_speed, transit_speed=self.transit_speed,
                   safe_height=self.safe_height, move_time_limit=self.move_time_limit)
         if len(list(self.base)) != 3:
