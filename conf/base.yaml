@@ -29,6 +29,7 @@ fidelity:
   clip_discrete_rule: paper  # CLIP-Discrete: paper = same predicted label is a match; hungarian = objm's tie-break + assigner
   semfeat_present: both  # CLIP-SemFeat-N / -Discrete labels: both = present in both scenes (Table I); target = the target's
   colour_hist_pixels: crop  # ColourHist: crop = "all pixels in an image" (the paper); mask = the object's pixels only
+  precision: auto  # model-backed matchers' precision: auto = fp32 on the CPU, fp16 on CUDA; the paper's presets pin fp32 (bf16: faster on AMX CPUs, agreement in benchmarks/precision_agreement.py)
 # Write PNGs into the run directory's plots/: the match visualisation and the similarity heat
 # map of the first `plot_problems` problems this run scores, and of `plot_problem` (an id such
 # as sim:000042, rebuilt if an earlier run already scored it). Changing these three knobs

@@ -7,3 +7,4 @@ defaults:
   - _self_
 
 cache: true  # embed each unique crop once, through the on-disk embedding cache
+cache_dtype: float32  # the cache's storage precision: float32, or float16 (half the disk; the assignments of every built-in matcher on sim are unchanged)

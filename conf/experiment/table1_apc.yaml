@@ -38,6 +38,7 @@ fidelity:  # the matchers' paper choices, pinned for every matcher of the sweep 
   clip_discrete_rule: paper  # "takes same-labelled crops as matched"
   semfeat_present: both  # "the objects known to be present in both scenes"
   colour_hist_pixels: crop  # histograms over "all pixels in an image"
+  precision: fp32  # (paper silent; objm's choice) float32 features on every device: exact, device-independent numbers
 
 hydra:
   sweeper:

@@ -36,6 +36,8 @@ prompts:
   # descriptions only (apc_descriptions: missing=error; apc_ensemble: include_label=false), so the
   # name is never in their prompts.
   clean_labels: false
+fidelity:
+  precision: fp32  # (paper silent; objm's choice) float32 features on every device: exact, device-independent numbers
 
 hydra:
   sweeper:

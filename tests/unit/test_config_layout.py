@@ -47,12 +47,12 @@ def test_snapshot_covers_every_shipped_option():
 def test_model_backed_option_pulls_the_shared_file_and_repeats_none_of_it(group, option):
     raw = yaml.safe_load((REPO / "conf" / group / f"{option}.yaml").read_text())
     assert raw["defaults"] == ["_self_", f"/_model_options/{group}@_here_"]
-    assert not set(raw) & {*SHARED_KEYS, "cache"}, "the shared file would silently win over these lines"
+    assert not set(raw) & {*SHARED_KEYS, "cache", "cache_dtype"}, "the shared file would silently win over these lines"
     node = option_config(group, option)
     keys = list(node)
     # The option's own keys first (_name_ leading), then the shared ones in the shared file's order.
-    assert keys[0] == "_name_" and keys[-len(SHARED_KEYS) - (group == "matcher"):] == \
-        SHARED_KEYS + (["cache"] if group == "matcher" else [])
+    cache_keys = ["cache", "cache_dtype"] if group == "matcher" else []
+    assert keys[0] == "_name_" and keys[-len(SHARED_KEYS) - len(cache_keys):] == SHARED_KEYS + cache_keys
     data = OmegaConf.to_container(node, resolve=False)
     assert data["device"] == "${device}" and data["allow_random_weights"] is False and data["batch_size"] == 64
 

@@ -193,6 +193,20 @@ def test_worker_preprocessing_gives_the_same_embeddings(tiny_clip):
     np.testing.assert_allclose(workers.encode_images(crops), inline.encode_images(crops), atol=1e-6)
 
 
+def test_cpu_preprocessing_thread_gives_the_in_line_batches_and_reports_each(tiny_clip):
+    from objm_plugins.extractors.clip import ClipExtractor
+
+    crops = [make_crop("green", f"g/{i}", seed=i) for i in range(7)]
+    inline = ClipExtractor(model=TINY_CLIP, pretrained=None, allow_random_weights=True, device="cpu",
+                           batch_size=3, num_workers=0)
+    auto = ClipExtractor(model=TINY_CLIP, pretrained=None, allow_random_weights=True, device="cpu", batch_size=3)
+    assert auto._prefetch(len(crops)) and not inline._prefetch(len(crops)) and not auto._prefetch(3)
+    assert [b.shape[0] for b in auto.batches(crops)] == [3, 3, 1]  # full batches, the last one the rest
+    reported: list[int] = []
+    np.testing.assert_array_equal(auto.encode_images(crops, on_batch=reported.append), inline.encode_images(crops))
+    assert reported == [3, 3, 1]
+
+
 def test_bad_options_are_config_errors(tiny_clip):
     from objm_plugins.extractors.clip import ClipExtractor
     from objm_plugins.extractors.timm_backbone import TimmExtractor

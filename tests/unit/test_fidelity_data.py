@@ -277,7 +277,8 @@ def test_a_sweep_over_square_gives_two_report_rows_named_by_the_option(tmp_path)
     assert "colour_hist [dataset.square=False]" in console.export_text()  # not eaten as rich markup
 
 
-PAPER_FIDELITY = {"clip_discrete_rule": "paper", "semfeat_present": "both", "colour_hist_pixels": "crop"}
+PAPER_FIDELITY = {"clip_discrete_rule": "paper", "semfeat_present": "both", "colour_hist_pixels": "crop",
+                  "precision": "fp32"}
 
 
 @pytest.mark.parametrize("command,name", [("run", "table1_apc"), ("run", "table1_lvis"), ("rearrange", "table3_sim")])

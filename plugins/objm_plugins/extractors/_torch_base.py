@@ -12,10 +12,14 @@ mean colour (zero after normalisation), so only the object's own pixels carry si
 Each model then applies its own published evaluation transform (open_clip's
 ``preprocess``, torchvision's ``weights.transforms()``, timm's data config).
 
-Inference runs in batches of ``batch_size`` under :func:`torch.inference_mode`, on
-``device`` (``auto``: cuda > mps > cpu) in ``precision`` (``auto``: float16 on CUDA),
-with preprocessing in ``num_workers`` DataLoader workers (``null``: several on a GPU,
-none on the CPU, where the model already uses every core).
+Inference runs in full batches of ``batch_size`` (only a call's last batch is smaller) under
+:func:`torch.inference_mode`, on ``device`` (``auto``: cuda > mps > cpu) in ``precision``
+(``auto``: float16 on CUDA; ``bf16`` runs the whole network in bfloat16, fast on CPUs with
+AVX-512 BF16/AMX). Preprocessing overlaps the forward pass: ``num_workers=N`` runs it in N
+DataLoader worker processes; ``null`` (automatic) in several such workers on a GPU and, on the
+CPU, in one background thread that prepares the next batches while the model runs the current
+one (no process start-up, and the forward keeps the cores); ``0`` runs it in line, between
+forwards. Every way gives the same tensors, hence the same embeddings.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,12 +36,14 @@ from typing import Any, Callable
 import numpy as np
 
 from objm.weights.checkpoints import load_into, load_state_dict
-from objm.embedding.devices import resolve_device, resolve_dtype
+from objm.embedding.devices import device_type, dtype_name, resolve_device
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
 from objm.weights.resolve import ResolvedWeights, WeightsSpec, random_weights, resolve
+from objm.weights.spec_memo import library_version
 
-__all__ = ["BACKGROUNDS", "RANDOM_SEED", "TorchExtractor", "load_state_dict", "crop_to_pil", "quiet_library_logs"]
+__all__ = ["BACKGROUNDS", "RANDOM_SEED", "TorchExtractor", "load_state_dict", "crop_to_pil", "quiet_library_logs",
+           "library_version_of"]
 
 log = logging.getLogger("objm.weights")
 
@@ -45,6 +52,20 @@ BACKGROUNDS = ("keep", "mask")
 #: torch seed of random initialisation: a "random" model is the same model in every run,
 #: so its cached embeddings stay valid.
 RANDOM_SEED = 0
+
+
+def library_version_of(distribution: str, module: str | None = None) -> str:
+    """A library's version without its local suffix (``2.5.1+cpu`` → ``2.5.1``), from its metadata.
+
+    The package metadata is read without importing the library; only a library installed
+    without metadata (a source checkout) is imported to ask its ``__version__``.
+    """
+    version = library_version(distribution)
+    if version is None:
+        import importlib
+
+        version = str(importlib.import_module(module or distribution).__version__)
+    return version.split("+")[0]
 
 
 def _positive_int(value: Any, name: str) -> int:
@@ -99,6 +120,16 @@ class _CropDataset:
     def __getitem__(self, i: int) -> Any:
         return self.transform(crop_to_pil(self.crops[i], self.background, self.fill))
 
+    def batch(self, start: int, stop: int) -> Any:
+        """Items ``start:stop`` stacked into one tensor (what the DataLoader's default collate makes)."""
+        import torch
+
+        return torch.stack([self[i] for i in range(start, stop)])
+
+
+#: Batches the CPU preprocessing thread keeps ready ahead of the forward pass.
+PREFETCH_BATCHES = 2
+
 
 class TorchExtractor:
     """Base of the torch extractors: subclasses say which weights and how to build and run the model.
@@ -114,7 +145,8 @@ class TorchExtractor:
             ``weights_identity == "random"``.
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops per forward pass.
-        num_workers: DataLoader preprocessing workers; None = automatic.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (several on a GPU, a
+            background thread on the CPU); 0 = in line, between forwards.
         precision: ``auto`` (fp16 on CUDA, else fp32), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` or ``mask`` (see the module docstring).
         option: the config key of ``weights``, named in error messages.
@@ -145,8 +177,12 @@ class TorchExtractor:
                         "model's and are recorded as weights: random", self.model_id)
         else:
             self.resolved = resolve(self.weights_spec(), local=weights, option=option)
-        self.device = resolve_device(device)
-        self.dtype = resolve_dtype(self.device, precision)
+        # Names first (no torch import on a machine without a GPU: a run whose crops are all in the
+        # embedding cache never imports torch); the torch device and dtype when the model needs them.
+        self._device_name = device
+        self.device_type = device_type(device)
+        self.dtype_name = dtype_name(self.device_type, precision)
+        self._device: Any = None
         self.num_workers = num_workers
         self._model: Any = None
         self._transform: Callable[[Any], Any] | None = None
@@ -185,13 +221,29 @@ class TorchExtractor:
         return self.resolved.identity
 
     @property
-    def signature(self) -> dict[str, Any]:
-        """Everything the image embeddings depend on: the embedding cache's namespace."""
+    def device(self) -> Any:
+        """The :class:`torch.device` the model runs on (imports torch)."""
+        if self._device is None:
+            self._device = resolve_device("cpu" if self.device_type == "cpu" else self._device_name)
+        return self._device
+
+    @property
+    def dtype(self) -> Any:
+        """The :class:`torch.dtype` the model runs in (imports torch)."""
         import torch
 
+        return getattr(torch, self.dtype_name)
+
+    @property
+    def signature(self) -> dict[str, Any]:
+        """Everything the image embeddings depend on: the embedding cache's namespace.
+
+        ``dtype`` is the precision the model computes in (``float32``, ``bfloat16``, ``float16``):
+        features of another precision are other features, in another namespace.
+        """
         return {"extractor": self.name, "model": self.model_id, "weights": self.resolved.fingerprint,
-                "preprocess": self.preprocess_signature(), "dtype": str(self.dtype).replace("torch.", ""),
-                "torch": torch.__version__.split("+")[0]}
+                "preprocess": self.preprocess_signature(), "dtype": self.dtype_name,
+                "torch": library_version_of("torch")}
 
     @property
     def model(self) -> Any:
@@ -218,11 +270,16 @@ class TorchExtractor:
         return self._model
 
     def _workers(self, n: int) -> int:
+        """DataLoader worker processes for ``n`` crops (0: preprocessing in this process)."""
         if n <= self.batch_size:
             return 0  # one batch: starting workers costs more than it saves
         if self.num_workers is not None:
             return self.num_workers
-        return 0 if self.device.type == "cpu" else min(8, max(1, (os.cpu_count() or 2) - 1))
+        return 0 if self.device_type == "cpu" else min(8, max(1, (os.cpu_count() or 2) - 1))
+
+    def _prefetch(self, n: int) -> bool:
+        """Whether ``n`` crops are preprocessed in a background thread (automatic workers on the CPU)."""
+        return self.num_workers is None and self.device_type == "cpu" and n > self.batch_size
 
     def _loader(self, crops: Sequence[Crop]) -> Any:
         from torch.utils.data import DataLoader
@@ -234,11 +291,53 @@ class TorchExtractor:
                           pin_memory=self.device.type == "cuda", persistent_workers=False,
                           prefetch_factor=4 if workers else None)
 
-    def encode_images(self, crops: Sequence[Crop]) -> np.ndarray:
+    def _prefetched(self, crops: Sequence[Crop]) -> Iterator[Any]:
+        """Preprocessed batches, made in a background thread :data:`PREFETCH_BATCHES` ahead of the consumer.
+
+        PIL's resize and torch's tensor operations release the GIL, so the next batches are made
+        while the model runs the current one; the batches are exactly the in-line ones.
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
+        assert self._transform is not None
+        data = _CropDataset(crops, self._transform, self.background, self._fill)
+        starts = iter(range(0, len(data), self.batch_size))
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="objm-preprocess") as pool:
+            def submit() -> None:
+                start = next(starts, None)
+                if start is not None:
+                    pending.append(pool.submit(data.batch, start, min(start + self.batch_size, len(data))))
+
+            pending: deque[Any] = deque()
+            try:
+                for _ in range(PREFETCH_BATCHES):
+                    submit()
+                while pending:
+                    batch = pending.popleft().result()
+                    submit()
+                    yield batch
+            finally:
+                for future in pending:  # the consumer stopped early (an error): drop the work ahead
+                    future.cancel()
+
+    def batches(self, crops: Sequence[Crop]) -> Iterator[Any]:
+        """The crops preprocessed, in full batches of ``batch_size`` (the last one may be smaller).
+
+        In line, in a background thread or in DataLoader workers (see the module docstring); the
+        model is built first (its transform is needed).
+        """
+        self.model  # noqa: B018 - builds the model and its transform
+        if self._prefetch(len(crops)):
+            return self._prefetched(crops)
+        return iter(self._loader(crops))
+
+    def encode_images(self, crops: Sequence[Crop], on_batch: Callable[[int], None] | None = None) -> np.ndarray:
         """L2-normalised image features, ``F(f, X)``.
 
         Args:
             crops: the crops to embed.
+            on_batch: called with the number of crops after each batch is embedded (progress);
+                the model's build happens before the first batch.
 
         Returns:
             ``(len(crops), d)`` float32, unit-norm rows.
@@ -250,10 +349,12 @@ class TorchExtractor:
         model = self.model
         chunks = []
         with torch.inference_mode():
-            for batch in self._loader(crops):
+            for batch in self.batches(crops):
                 batch = batch.to(self.device, dtype=self.dtype, non_blocking=True)
                 feats = self._forward(model, batch).flatten(1).float()
                 chunks.append(torch.nn.functional.normalize(feats, dim=-1).cpu())
+                if on_batch is not None:
+                    on_batch(len(feats))
         self.images_encoded += len(crops)
         return torch.cat(chunks).numpy()
 

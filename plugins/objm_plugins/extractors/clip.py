@@ -10,10 +10,20 @@ no weights, then the resolved checkpoint is loaded *strictly* (safetensors or
 ``torch.load(weights_only=True)``), so a missing or mismatched file is an error and
 never open_clip's "initialized randomly" log line. A pretrained tag's QuickGELU flag and
 preprocessing (mean, std, interpolation, resize mode) are applied as open_clip would.
+
+Constructing the extractor imports no model library (open_clip costs seconds and hundreds of
+MB): an architecture name is checked against the configs open_clip ships
+(``open_clip/model_configs/*.json``, found without importing it), the weights through objm's
+remembered specs; open_clip is imported only for a name it does not ship (an error with
+suggestions, or an architecture registered at run time) and when the model is built, on the first
+crop that is not in the embedding cache.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Callable
@@ -23,11 +33,41 @@ import numpy as np
 from objm.errors import ConfigError, DataError
 from objm.weights.resolve import WeightsSpec, resolve
 from objm.weights.sources import open_clip_spec
-from objm_plugins.extractors._torch_base import TorchExtractor
+from objm_plugins.extractors._torch_base import TorchExtractor, library_version_of
 
 __all__ = ["ClipExtractor"]
 
 _LOCAL_DIR = "local-dir:"
+
+
+@functools.lru_cache(maxsize=1)
+def shipped_architectures() -> frozenset[str]:
+    """The architecture names open_clip ships (its ``model_configs/*.json``), read without importing it.
+
+    Returns:
+        The names (empty when open_clip is not installed).
+    """
+    spec = importlib.util.find_spec("open_clip")
+    folders = list(spec.submodule_search_locations or []) if spec is not None else []
+    return frozenset(p.stem for folder in folders for p in (Path(folder) / "model_configs").glob("*.json"))
+
+
+def check_architecture(model: str, pretrained: str | None) -> None:
+    """Fail unless open_clip knows the architecture ``model``, importing open_clip only when it must.
+
+    A shipped name passes without an import; any other is asked of open_clip itself (already
+    imported: free), which also knows architectures registered at run time
+    (``open_clip.add_model_config``).
+
+    Raises:
+        ConfigError: an unknown name, with the closest known ones.
+    """
+    if model in shipped_architectures() and sys.modules.get("open_clip") is None:
+        return
+    import open_clip
+
+    if model not in open_clip.list_models():
+        open_clip_spec(model, pretrained)  # raises the ConfigError with suggestions
 
 
 def _tag_cfg(model: str, pretrained: str | None) -> dict[str, Any]:
@@ -49,7 +89,8 @@ class ClipExtractor(TorchExtractor):
         allow_random_weights: random initialisation instead (tests and speed measurements only).
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops (or texts) per forward pass.
-        num_workers: DataLoader preprocessing workers; None = automatic.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (a background thread
+            on the CPU), 0 = in line.
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
 
@@ -68,10 +109,7 @@ class ClipExtractor(TorchExtractor):
         if model.startswith(_LOCAL_DIR):
             weights, model = weights or model[len(_LOCAL_DIR):], _LOCAL_DIR.rstrip(":")
         elif not model.startswith("hf-hub:"):
-            import open_clip
-
-            if model not in open_clip.list_models():
-                open_clip_spec(model, pretrained)  # raises the ConfigError with suggestions
+            check_architecture(model, pretrained)
         self._model_name = model
         self.pretrained = pretrained
         self._local = weights not in (None, "")
@@ -114,9 +152,8 @@ class ClipExtractor(TorchExtractor):
         return WeightsSpec(spec.identity, spec.family, spec.arch, local_files)
 
     def preprocess_signature(self) -> dict[str, Any]:
-        import open_clip
-
-        return {**super().preprocess_signature(), "open_clip": open_clip.__version__}
+        # The installed version from the package metadata (what open_clip.__version__ says), no import.
+        return {**super().preprocess_signature(), "open_clip": library_version_of("open_clip_torch", "open_clip")}
 
     # --- model ---------------------------------------------------------------------------------
 

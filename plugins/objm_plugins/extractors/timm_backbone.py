@@ -18,7 +18,7 @@ from typing import Any, Callable
 from objm.errors import ConfigError, DataError
 from objm.weights.resolve import WeightsSpec
 from objm.weights.sources import timm_full_name, timm_spec
-from objm_plugins.extractors._torch_base import TorchExtractor
+from objm_plugins.extractors._torch_base import TorchExtractor, library_version_of
 
 __all__ = ["TimmExtractor"]
 
@@ -32,7 +32,8 @@ class TimmExtractor(TorchExtractor):
         allow_random_weights: random initialisation instead (tests and speed measurements only).
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops per forward pass.
-        num_workers: DataLoader preprocessing workers; None = automatic.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (a background thread
+            on the CPU), 0 = in line.
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
 
@@ -84,9 +85,7 @@ class TimmExtractor(TorchExtractor):
                            spec.files + (WeightsFile(role="config", filename="config.json", required=False),))
 
     def preprocess_signature(self) -> dict[str, Any]:
-        import timm
-
-        return {**super().preprocess_signature(), "timm": timm.__version__}
+        return {**super().preprocess_signature(), "timm": library_version_of("timm")}  # from its metadata: no import
 
     def _build(self) -> tuple[Any, Callable[[Any], Any], Sequence[float]]:
         import timm

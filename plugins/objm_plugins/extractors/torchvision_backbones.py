@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 from objm.weights.resolve import WeightsSpec
 from objm.weights.sources import torchvision_spec
-from objm_plugins.extractors._torch_base import TorchExtractor
+from objm_plugins.extractors._torch_base import TorchExtractor, library_version_of
 
 __all__ = ["TorchvisionBackbone", "AlexNetConv3Extractor", "ResNet50SpatialExtractor", "ResNet50GlobalExtractor"]
 
@@ -34,7 +34,8 @@ class TorchvisionBackbone(TorchExtractor):
         allow_random_weights: random initialisation instead (tests and speed measurements only).
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops per forward pass.
-        num_workers: DataLoader preprocessing workers; None = automatic.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (a background thread
+            on the CPU), 0 = in line.
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
 
@@ -74,10 +75,8 @@ class TorchvisionBackbone(TorchExtractor):
         return torchvision_spec(self.arch, self.pretrained)
 
     def preprocess_signature(self) -> dict[str, Any]:
-        import torchvision
-
         return {**super().preprocess_signature(), "tap": self.tap, "pretrained": self.pretrained,
-                "torchvision": torchvision.__version__.split("+")[0]}
+                "torchvision": library_version_of("torchvision")}  # from its metadata: no import
 
     def _network(self) -> Any:
         """The torchvision model, randomly initialised."""

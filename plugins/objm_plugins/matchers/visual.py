@@ -45,10 +45,15 @@ class VisualMatcher(EmbeddingMatcher):
         allow_random_weights: random initialisation instead (tests and speed measurements only).
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops per forward pass.
-        num_workers: DataLoader preprocessing workers; None = automatic.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (a background
+            thread on the CPU), 0 = in line.
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
         cache: embed through the on-disk embedding cache.
+        cache_dtype: the cache's storage precision, ``float32`` or ``float16`` (half the disk).
+
+    Spatial features (AlexNet-S, ResNet50-S) are cached as computed, never pooled: the matcher's
+    cosine is over the flattened maps, which pooling would change.
 
     Raises:
         WeightsMissingError: the weights are not available (one line, exit code 2).
@@ -58,11 +63,11 @@ class VisualMatcher(EmbeddingMatcher):
     def __init__(self, extractor: str | dict[str, Any] | None = None, weights: str | None = None,
                  allow_random_weights: bool = False, device: str = "auto", batch_size: int = 64,
                  num_workers: int | None = None, precision: str = "auto", background: str = "keep",
-                 cache: bool = True) -> None:
+                 cache: bool = True, cache_dtype: str = "float32") -> None:
         name, config = self._extractor_config(extractor)
         common = dict(weights=weights, allow_random_weights=allow_random_weights, device=device,
                       batch_size=batch_size, num_workers=num_workers, precision=precision, background=background)
-        super().__init__(build_extractor(name, config, common), cache=cache)
+        super().__init__(build_extractor(name, config, common), cache=cache, cache_dtype=cache_dtype)
 
     @staticmethod
     def _extractor_config(extractor: str | dict[str, Any] | None) -> tuple[str, dict[str, Any]]:
@@ -104,12 +109,13 @@ class _FixedVisualMatcher(VisualMatcher):
 
     _extractor: tuple[str, str] = ("", "")  # (module, class) of the extractor
 
-    def _init(self, config: dict[str, Any], common: dict[str, Any], cache: bool) -> None:
+    def _init(self, config: dict[str, Any], common: dict[str, Any], cache: bool, cache_dtype: str = "float32") -> None:
         import importlib
 
         module, cls = self._extractor
         extractor_cls = getattr(importlib.import_module(module), cls)
-        EmbeddingMatcher.__init__(self, build_extractor(extractor_cls, config, common), cache=cache)
+        EmbeddingMatcher.__init__(self, build_extractor(extractor_cls, config, common), cache=cache,
+                                  cache_dtype=cache_dtype)
 
     @classmethod
     def weights_identity_for(cls, **config: Any) -> str | None:
@@ -126,10 +132,10 @@ class _TorchvisionMatcher(_FixedVisualMatcher):
     def __init__(self, pretrained: str = "IMAGENET1K_V1", weights: str | None = None,
                  allow_random_weights: bool = False, device: str = "auto", batch_size: int = 64,
                  num_workers: int | None = None, precision: str = "auto", background: str = "keep",
-                 cache: bool = True) -> None:
+                 cache: bool = True, cache_dtype: str = "float32") -> None:
         self._init({"pretrained": pretrained}, dict(
             weights=weights, allow_random_weights=allow_random_weights, device=device, batch_size=batch_size,
-            num_workers=num_workers, precision=precision, background=background), cache)
+            num_workers=num_workers, precision=precision, background=background), cache, cache_dtype)
 
 
 class AlexNetSMatcher(_TorchvisionMatcher):
@@ -165,7 +171,7 @@ class ClipVisualMatcher(_FixedVisualMatcher):
     def __init__(self, model: str = "ViT-B-32", pretrained: str | None = "openai", weights: str | None = None,
                  allow_random_weights: bool = False, device: str = "auto", batch_size: int = 64,
                  num_workers: int | None = None, precision: str = "auto", background: str = "keep",
-                 cache: bool = True) -> None:
+                 cache: bool = True, cache_dtype: str = "float32") -> None:
         self._init({"model": model, "pretrained": pretrained}, dict(
             weights=weights, allow_random_weights=allow_random_weights, device=device, batch_size=batch_size,
-            num_workers=num_workers, precision=precision, background=background), cache)
+            num_workers=num_workers, precision=precision, background=background), cache, cache_dtype)

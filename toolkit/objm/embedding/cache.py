@@ -4,9 +4,11 @@ Layout under ``<cache>/embeddings/<namespace[:2]>/<namespace>/``:
 
 - ``meta.json``: the signature the namespace hashes (model, weights fingerprint,
   preprocessing, library versions), for people and for ``objm`` tools;
-- ``seg-<time>-<random>.npy``: one float32 ``(n, d)`` array per write;
+- ``seg-<time>-<random>.npy``: one float32 ``(n, d)`` array per write (float16 with
+  ``dtype="float16"``: half the bytes);
 - ``seg-<time>-<random>.keys``: a header line ``#objm-seg 2 rows=<n> dim=<d> blake2b=<hex>``
-  then its ``n`` entry keys, one per line, written *after* the array. A segment exists
+  (plus ``dtype=float16`` for a half-precision segment) then its ``n`` entry keys, one per
+  line, written *after* the array. A segment exists
   for readers only once its ``.keys`` file does, and both are written atomically (temp
   file + rename), so a crash never leaves a half entry, and concurrent runs (a multirun
   sweep) each add their own segments without locks.
@@ -21,6 +23,13 @@ embedded again and stored in a new segment. A vector that is not finite or is al
 zeros is never stored and never served (a miss). A cache folder that cannot be written
 means no cache (one warning, :func:`objm.paths.writable_cache_dir`); a failed write
 (disk full) skips the segment with one warning and the run goes on.
+
+Storage precision (``dtype``): ``float32`` (default) or ``float16``. A float16 cache is another
+namespace (the signature gains ``cache_dtype: float16``; float32 namespaces are as before), its
+segments say so in their header, and a segment whose array is not of its header's type is
+damaged. Vectors are served as float32; :meth:`EmbeddingCache.as_stored` rounds fresh vectors as
+storing them does, so a run computes with the same numbers whether its features were just
+embedded or read back.
 
 The namespace is ``sha256`` of the signature; an entry key is ``sha256(crop key, content
 hash of the crop's image and mask)``, so a crop whose pixels changed under the same key is
@@ -50,11 +59,13 @@ from typing import Any
 import numpy as np
 
 from objm.embedding.embedder import CachedEmbedder, crop_digest, entry_key  # re-exported (public names)
+from objm.errors import ConfigError
 from objm.io.atomic import atomic_open, atomic_write_json, atomic_write_text
-from objm.io.checksums import SEGMENT_MAGIC, DamagedSegment, file_digest, parse_segment_header, valid_rows
+from objm.io.checksums import (SEGMENT_DTYPES, SEGMENT_MAGIC, DamagedSegment, file_digest, parse_segment_header,
+                               valid_rows)
 from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
 
-__all__ = ["namespace_of", "crop_digest", "entry_key", "EmbeddingCache", "CachedEmbedder"]
+__all__ = ["namespace_of", "storage_dtype", "crop_digest", "entry_key", "EmbeddingCache", "CachedEmbedder"]
 
 log = logging.getLogger("objm.cache")
 
@@ -76,6 +87,18 @@ def namespace_of(signature: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+def storage_dtype(name: str) -> np.dtype:
+    """The numpy type of a cache storage precision (``float32`` or ``float16``).
+
+    Raises:
+        ConfigError: another name.
+    """
+    if str(name) not in SEGMENT_DTYPES:
+        raise ConfigError(f"cache_dtype must be one of {', '.join(SEGMENT_DTYPES)}, got {name!r}",
+                          hint="e.g. matcher.cache_dtype=float16")
+    return np.dtype(str(name))
+
+
 class EmbeddingCache:
     """One model's embeddings on disk, with an in-memory LRU in front.
 
@@ -84,11 +107,18 @@ class EmbeddingCache:
         root: cache root (default ``<objm cache>/embeddings``, resolved on first use; a
             folder that cannot be written means no on-disk cache, after one warning).
         memory_bytes: bound of the in-memory LRU (vectors only).
+        dtype: storage precision, ``float32`` or ``float16`` (half the disk; see the module docstring).
+
+    Raises:
+        ConfigError: an unknown ``dtype``.
     """
 
     def __init__(self, signature: dict[str, Any], root: str | os.PathLike | None = None,
-                 memory_bytes: int = 256 << 20) -> None:
+                 memory_bytes: int = 256 << 20, dtype: str = "float32") -> None:
+        self.dtype = storage_dtype(dtype)
         self.signature = dict(signature)
+        if self.dtype != np.float32:  # other numbers, another namespace (float32 ones keep theirs)
+            self.signature["cache_dtype"] = self.dtype.name
         self.namespace = namespace_of(self.signature)
         self._root = Path(root) if root is not None else None
         self._path: Path | None = None
@@ -154,7 +184,7 @@ class EmbeddingCache:
             keys = [k for k in lines[1:] if k]
             self._segments.add(seg)
             try:
-                header = parse_segment_header(lines[0])
+                header = parse_segment_header(lines[0], with_dtype=True)
                 if header[0] != len(keys):
                     raise DamagedSegment(f"{len(keys)} keys but the header says {header[0]} rows")
             except DamagedSegment as exc:
@@ -176,7 +206,7 @@ class EmbeddingCache:
         """The segment's array, checked against its header the first time (DamagedSegment if not)."""
         arr = self._arrays.get(seg)
         if arr is None:
-            rows, dim, digest = self._headers[seg]
+            rows, dim, digest, dtype = self._headers[seg]
             file = self.path / f"{seg}.npy"
             if file_digest(file) != digest:
                 raise DamagedSegment("checksum mismatch")
@@ -184,8 +214,8 @@ class EmbeddingCache:
                 arr = np.load(file, mmap_mode="r", allow_pickle=False)
             except ValueError as exc:
                 raise DamagedSegment(f"not a .npy array ({exc})") from None
-            if arr.shape != (rows, dim) or arr.dtype != np.float32:
-                raise DamagedSegment(f"shape {arr.shape} {arr.dtype}, header says ({rows}, {dim}) float32")
+            if arr.shape != (rows, dim) or arr.dtype != np.dtype(dtype):
+                raise DamagedSegment(f"shape {arr.shape} {arr.dtype}, header says ({rows}, {dim}) {dtype}")
             self._arrays[seg] = arr
         return arr
 
@@ -279,18 +309,34 @@ class EmbeddingCache:
         self.misses += len(missing)
         return found, sorted(missing)
 
+    def as_stored(self, vectors: np.ndarray) -> np.ndarray:
+        """``vectors`` as this cache serves them once stored: float32, rounded to the storage precision.
+
+        A row the storage type cannot hold (beyond float16's range) is never stored, so it stays as given.
+        """
+        vectors = np.asarray(vectors, dtype=np.float32)
+        if self.dtype == np.float32:
+            return vectors
+        with np.errstate(over="ignore"):
+            rounded = vectors.astype(self.dtype).astype(np.float32)
+        lost = ~valid_rows(rounded) & valid_rows(vectors)
+        if lost.any():
+            rounded[lost] = vectors[lost]
+        return rounded
+
     def put_many(self, keys: Sequence[str], vectors: np.ndarray) -> None:
         """Store vectors (one new segment; the array first, then its keys and checksum).
 
-        Rows that are not finite or are all zeros are not stored. A failed write (disk
-        full, read-only folder) stores nothing, warns once and turns storing off for this
-        cache: the run goes on.
+        Rows that are not finite or are all zeros (in the storage precision) are not stored.
+        A failed write (disk full, read-only folder) stores nothing, warns once and turns
+        storing off for this cache: the run goes on.
 
         Args:
             keys: entry keys, one per row.
-            vectors: ``(len(keys), d)`` array (stored as float32).
+            vectors: ``(len(keys), d)`` array (stored in the cache's ``dtype``).
         """
-        vectors = np.ascontiguousarray(vectors, dtype=np.float32)
+        with np.errstate(over="ignore"):  # beyond float16's range: inf, not stored (below)
+            vectors = np.ascontiguousarray(vectors, dtype=np.float32).astype(self.dtype, copy=False)
         if len(keys) != len(vectors):
             raise ValueError(f"{len(keys)} keys but {len(vectors)} vectors")
         if not len(keys):
@@ -299,7 +345,7 @@ class EmbeddingCache:
         ok = valid_rows(vectors)
         for row, key in enumerate(keys):
             if ok[row]:
-                self._remember(key, vectors[row].copy())
+                self._remember(key, vectors[row].astype(np.float32))
         if not ok.all():
             keys = [k for k, good in zip(keys, ok) if good]
             vectors = np.ascontiguousarray(vectors[ok])
@@ -309,7 +355,7 @@ class EmbeddingCache:
         buf = io.BytesIO()
         np.save(buf, vectors, allow_pickle=False)
         data = buf.getvalue()
-        header = (len(keys), vectors.shape[1], file_digest("", data))
+        header = (len(keys), vectors.shape[1], file_digest("", data), self.dtype.name)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             meta = self.path / "meta.json"
@@ -317,8 +363,9 @@ class EmbeddingCache:
                 atomic_write_json(meta, {"signature": self.signature, "namespace": self.namespace})
             with atomic_open(self.path / f"{seg}.npy", "wb") as fh:
                 fh.write(data)
-            atomic_write_text(self.path / f"{seg}.keys",
-                              "{} rows={} dim={} blake2b={}\n".format(SEGMENT_MAGIC, *header) + "\n".join(keys) + "\n")
+            stored_as = "" if self.dtype == np.float32 else f" dtype={self.dtype.name}"  # float32: as before
+            head = "{} rows={} dim={} blake2b={}".format(SEGMENT_MAGIC, *header[:3]) + stored_as
+            atomic_write_text(self.path / f"{seg}.keys", head + "\n" + "\n".join(keys) + "\n")
         except OSError as exc:
             (self.path / f"{seg}.npy").unlink(missing_ok=True)
             self._writable = False

@@ -1,19 +1,29 @@
 """Where models run: ``device=auto|cpu|cuda|cuda:N|mps`` and the precision that goes with it.
 
 torch is imported inside the functions, never at module import: ``objm --help`` and
-the weight-free plugins must not pay for it.
+the weight-free plugins must not pay for it. :func:`device_type` and :func:`dtype_name` answer
+with names, and import torch only where the answer depends on it (a machine that may hold a GPU,
+or a GPU asked for by name): a model-backed plugin whose work is all in the embedding cache then
+never imports torch (about 2 s and 500 MB).
 """
 
 from __future__ import annotations
 
+import glob
+import sys
 from typing import Any
 
 from objm.errors import ConfigError
 
-__all__ = ["PRECISIONS", "resolve_device", "resolve_dtype", "describe_device"]
+__all__ = ["PRECISIONS", "DTYPE_NAMES", "resolve_device", "resolve_dtype", "describe_device", "device_type",
+           "dtype_name", "accelerator_possible"]
 
 #: Accepted values of a model-backed plugin's ``precision``.
 PRECISIONS = ("auto", "fp32", "fp16", "bf16")
+#: The torch dtype (its name in ``torch``) of each explicit precision.
+DTYPE_NAMES = {"fp32": "float32", "fp16": "float16", "bf16": "bfloat16"}
+#: Device nodes of GPU drivers torch can use: NVIDIA, AMD ROCm (also ``torch.cuda``), WSL's GPU bridge.
+_GPU_NODES = ("/dev/nvidia[0-9]*", "/dev/kfd", "/dev/dxg")
 
 
 def _check_name(name: str) -> str:
@@ -22,6 +32,51 @@ def _check_name(name: str) -> str:
     if base not in ("auto", "cpu", "cuda", "mps") or (index and (base != "cuda" or not index.isdigit())):
         raise ConfigError(f"device must be auto, cpu, cuda, cuda:N or mps, got {name!r}", hint="e.g. device=cpu")
     return name
+
+
+def accelerator_possible() -> bool:
+    """Whether torch could find a GPU here (False only when that is certain, without importing torch).
+
+    On Linux a CUDA or ROCm device needs its driver's device node (``/dev/nvidia0``, ``/dev/kfd``,
+    ``/dev/dxg`` under WSL), and MPS exists only on macOS; elsewhere the answer is "possibly".
+    """
+    if not sys.platform.startswith("linux"):
+        return True
+    return any(glob.glob(pattern) for pattern in _GPU_NODES)
+
+
+def device_type(name: str = "auto") -> str:
+    """The type (``cpu``, ``cuda``, ``mps``) of the device a config names, as :func:`resolve_device` decides it.
+
+    ``cpu``, and ``auto`` on a machine that can hold no GPU (:func:`accelerator_possible`), are
+    answered without importing torch; anything else asks :func:`resolve_device` (and fails as it does).
+
+    Raises:
+        ConfigError: an invalid name, or a device that is not available here.
+    """
+    name = _check_name(name)
+    if name == "cpu" or (name == "auto" and not accelerator_possible()):
+        return "cpu"
+    return resolve_device(name).type
+
+
+def dtype_name(device: str, precision: str = "auto") -> str:
+    """The name of the floating-point type (``float32``, ``float16``, ``bfloat16``) a model runs in.
+
+    :func:`resolve_dtype` without torch: the same rules, on a device type (:func:`device_type`).
+
+    Raises:
+        ConfigError: ``precision`` is not one of :data:`PRECISIONS`, or fp16 on the CPU.
+    """
+    precision = str(precision or "auto").lower()
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}",
+                          hint="e.g. precision=auto")
+    if precision == "auto":
+        return "float16" if device == "cuda" else "float32"
+    if precision == "fp16" and device == "cpu":
+        raise ConfigError("precision=fp16 is not supported on the CPU", hint="use precision=auto, fp32 or bf16")
+    return DTYPE_NAMES[precision]
 
 
 def resolve_device(name: str = "auto") -> Any:
@@ -81,15 +136,7 @@ def resolve_dtype(device: Any, precision: str = "auto") -> Any:
     """
     import torch
 
-    precision = str(precision or "auto").lower()
-    if precision not in PRECISIONS:
-        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}",
-                          hint="e.g. precision=auto")
-    if precision == "auto":
-        return torch.float16 if device.type == "cuda" else torch.float32
-    if precision == "fp16" and device.type == "cpu":
-        raise ConfigError("precision=fp16 is not supported on the CPU", hint="use precision=auto or precision=fp32")
-    return {"fp32": torch.float32, "fp16": torch.float16, "bf16": torch.bfloat16}[precision]
+    return getattr(torch, dtype_name(device.type, precision))
 
 
 def describe_device(device: Any) -> str:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from objm.embedding.cache import CachedEmbedder, EmbeddingCache
+from objm.embedding.cache import CachedEmbedder, EmbeddingCache, storage_dtype
 from objm.method.similarity import l2_normalise
 from objm.protocols import ModelBacked, SignedExtractor, TimedModelLoad
 from objm.types import Crop, MatchingProblem
@@ -83,6 +83,9 @@ class EmbeddingMatcher:
             plain settings do), :class:`~objm.protocols.ModelBacked` and
             :class:`~objm.protocols.TimedModelLoad` (recorded in results.json).
         cache: embed through the on-disk cache (False: embed every crop every time).
+        cache_dtype: the cache's storage precision, ``float32`` (default) or ``float16`` (half the
+            disk; features are rounded to it whether just embedded or read back, see
+            :class:`~objm.embedding.cache.EmbeddingCache`).
 
     A subclass sets up its extractor and calls ``super().__init__(extractor, cache=cache)``, and
     defines ``similarity(source, target, labels)`` from :meth:`features` (and, to batch, may
@@ -90,16 +93,37 @@ class EmbeddingMatcher:
     the default :meth:`similarity_many` (``S = v_t v_sᵀ``) come from here.
     """
 
-    def __init__(self, extractor: Any, cache: bool = True) -> None:
+    def __init__(self, extractor: Any, cache: bool = True, cache_dtype: str = "float32") -> None:
         self.extractor = extractor
         signature = (extractor.signature if isinstance(extractor, SignedExtractor) else None) \
             or _fallback_signature(extractor)
-        self._images = CachedEmbedder(extractor.encode_images, EmbeddingCache(signature) if cache else None)
+        # Reports to the "embedding" progress stage of the command running it (crops, cache hits).
+        load = (lambda: float(extractor.load_seconds)) if isinstance(extractor, TimedModelLoad) else None
+        storage_dtype(cache_dtype)  # a bad name fails with cache=false too
+        images = EmbeddingCache(signature, dtype=cache_dtype) if cache else None
+        self._images = CachedEmbedder(extractor.encode_images, images, stage="embedding", unit="crops", setup=load)
         # The current chunk's features: one normalised matrix (rows looked up by crop key), so
         # the vectorised stage gathers rows instead of stacking thousands of small arrays.
         self._matrix = np.zeros((0, 0), dtype=np.float32)
         self._row: dict[str, int] = {}
         self._prepare_seconds = 0.0
+        self._leader: EmbeddingMatcher | None = None  # share_embeddings: whose prepared chunk this one takes
+
+    def share_embeddings(self, leader: "EmbeddingMatcher") -> None:
+        """Compute with ``leader``'s extractor and embeddings: one forward pass per crop for both.
+
+        For two matchers whose extractors embed alike (the same signature: model, weights,
+        preprocessing), e.g. the parts of a fused matcher. Afterwards this one embeds through the
+        leader's extractor and cache, and :meth:`prepare` takes the leader's prepared chunk when it
+        holds the same crops (the leader prepares first), so no crop is embedded twice; ``stats()``
+        counts the shared embeddings on both.
+
+        Args:
+            leader: the matcher whose extractor and embeddings are used.
+        """
+        self.extractor = leader.extractor
+        self._images = leader._images
+        self._leader = leader
 
     @property
     def weights_identity(self) -> str | None:
@@ -114,6 +138,11 @@ class EmbeddingMatcher:
         """
         t = time.perf_counter()
         crops = list(crops)
+        leader = self._leader
+        if leader is not None and len(leader._row) == len(crops) and list(leader._row) == [c.key for c in crops]:
+            self._matrix, self._row = leader._matrix, leader._row  # the leader's chunk: nothing embedded again
+            self._prepare_seconds += time.perf_counter() - t
+            return
         self._matrix = l2_normalise(self._images(crops)) if crops else np.zeros((0, 0), dtype=np.float32)
         self._row = {c.key: i for i, c in enumerate(crops)}
         self._prepare_seconds += time.perf_counter() - t

@@ -11,10 +11,11 @@ from __future__ import annotations
 import hashlib
 import os
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-__all__ = ["SEGMENT_MAGIC", "DamagedSegment", "file_digest", "arrays_digest", "valid_rows",
+__all__ = ["SEGMENT_MAGIC", "SEGMENT_DTYPES", "DamagedSegment", "file_digest", "arrays_digest", "valid_rows",
            "parse_segment_header"]
 
 #: First words of an embedding segment's ``.keys`` header (and its format version).
@@ -74,17 +75,32 @@ def valid_rows(vectors: np.ndarray) -> np.ndarray:
     return np.isfinite(vectors).all(axis=1) & (vectors != 0).any(axis=1)
 
 
-def parse_segment_header(line: str) -> tuple[int, int, str]:
+#: Storage types an embedding segment may hold (a header without ``dtype=`` holds float32).
+SEGMENT_DTYPES = ("float32", "float16")
+
+
+def parse_segment_header(line: str, with_dtype: bool = False) -> tuple[Any, ...]:
     """``(rows, dim, digest)`` of an embedding segment's ``.keys`` header line.
+
+    The header is ``#objm-seg 2 rows=<n> dim=<d> blake2b=<hex>``, plus ``dtype=float16`` for a
+    segment stored in half precision (none: float32).
+
+    Args:
+        line: the header line.
+        with_dtype: also return the storage type: ``(rows, dim, digest, dtype)``.
 
     Raises:
         DamagedSegment: the line is not such a header (damaged, or an older objm's layout).
     """
     parts = line.split()
-    if " ".join(parts[:2]) != SEGMENT_MAGIC or len(parts) != 5:
+    if " ".join(parts[:2]) != SEGMENT_MAGIC or len(parts) not in (5, 6):
         raise DamagedSegment("no checksum header (damaged, or written by an older objm)")
     try:
         fields = dict(p.split("=", 1) for p in parts[2:])
-        return int(fields["rows"]), int(fields["dim"]), fields["blake2b"]
+        dtype = fields.pop("dtype", "float32")
+        if dtype not in SEGMENT_DTYPES or set(fields) != {"rows", "dim", "blake2b"}:
+            raise ValueError(dtype)
+        header = int(fields["rows"]), int(fields["dim"]), fields["blake2b"]
     except (KeyError, ValueError):
         raise DamagedSegment(f"unreadable checksum header {line!r}") from None
+    return (*header, dtype) if with_dtype else header
