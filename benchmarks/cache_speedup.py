@@ -18,6 +18,9 @@ Usage::
 
     python benchmarks/cache_speedup.py                               # ViT-B-32 (use a GPU)
     python benchmarks/cache_speedup.py --model objm-tiny-clip        # minutes on a CPU
+
+``run_all.py`` runs ViT-B-32 where a GPU is visible, else ``objm-tiny-clip`` (100 problems
+with ``--quick``): on a CPU the cache's speed-up is measured, not the model's speed.
 """
 
 from __future__ import annotations
@@ -28,10 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import crop_pool, machine, problems_from_pool, timed, use_temporary_cache
+from _common import Goal, Record, crop_pool, machine, print_records, problems_from_pool, timed, use_temporary_cache
+
+GOAL_SPEEDUP = 5.0
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
+    """The command line (``run`` builds its arguments with it too)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default="ViT-B-32", help="open_clip architecture (random weights)")
     parser.add_argument("--problems", type=int, default=2000)
@@ -41,7 +47,23 @@ def main() -> None:
     parser.add_argument("--chunk-size", type=int, default=256, help="the pipeline's chunk_size")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--device", default="auto")
-    args = parser.parse_args()
+    return parser
+
+
+def run(quick: bool) -> list[Record]:
+    """The records of one measurement: ViT-B-32 on a GPU, else the tiny model; ``--quick``: 100 problems."""
+    import torch
+
+    model = "ViT-B-32" if torch.cuda.is_available() else "objm-tiny-clip"
+    return measure(parser().parse_args(["--model", model, "--problems", "100" if quick else "2000"]))
+
+
+def main() -> None:
+    print_records(measure(parser().parse_args()))
+
+
+def measure(args: argparse.Namespace) -> list[Record]:
+    """Measure, print the detail lines, and return the records."""
 
     from objm.method.assignment import hungarian_assignment
     from objm.method.metrics import score_problem
@@ -107,6 +129,11 @@ def main() -> None:
     print(f"identical assignments: {same}")
     print(f"RATIO straightforward/objm time = {seconds['straightforward'] / seconds['objm, cold cache']:.1f}x cold, "
           f"{seconds['straightforward'] / seconds['objm, rerun']:.1f}x rerun (goal >= 5x at equal accuracy)")
+    notes = (f"{args.problems:,} {args.n_way}-way CLIP-SemFeat-N problems, {args.model} random weights, {ext.device}, "
+             f"{unique:,} unique crops; identical assignments: {same}; one run each")
+    goal = Goal(f"straightforward / objm >= {GOAL_SPEEDUP:g}x", GOAL_SPEEDUP, ">=", "ratio")
+    return [Record(name, seconds[name], "s", goal, ratio=seconds["straightforward"] / seconds[name],
+                   ratio_of="straightforward / objm time", notes=notes) for name in ("objm, cold cache", "objm, rerun")]
 
 
 if __name__ == "__main__":

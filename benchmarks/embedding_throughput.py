@@ -1,102 +1,166 @@
-"""objm's image-embedding throughput vs the bare open_clip forward pass (goal: ratio >= 0.8).
+"""objm's image-embedding throughput vs the bare open_clip forward pass, at batch 16, 64 and 256.
 
-Both sides embed the same crops, with the same model, batch size, device and precision,
-measured side by side in one run (best of ``--repeats``, after a warm-up):
+The model is the one runs use: ``conf/matcher/clip_semfeat.yaml``'s ``model=ViT-B-32
+pretrained=openai`` — open_clip's QuickGELU ViT-B-32 with the openai tag's preprocessing —
+built by objm's :class:`ClipExtractor` with ``allow_random_weights`` (the tag's
+architecture and preprocessing, random weights: speed does not depend on the weights'
+values). The bare side is the same architecture built by open_clip itself
+(``force_quick_gelu``), loaded with the extractor's weights, so both sides compute the
+same embeddings (checked: cosine printed).
+
+Measured side by side, at each batch size, on the same crops, device and precision, as
+medians over alternating repeats (A B C, C B A, …; after a warm-up):
 
 - bare open_clip: what a user would write — ``preprocess(PIL image)`` per crop, stack,
   ``model.encode_image`` under ``torch.inference_mode``;
-- objm: ``ClipExtractor.encode_images`` (crop → PIL, the same preprocess, DataLoader
-  batching and workers, device/half precision, normalisation, numpy output);
-- objm through the matcher with a cold embedding cache (``prepare``: hashing, cache
-  lookups and writes on top), reported as a second ratio.
+- objm extractor: ``ClipExtractor.encode_images`` (crop → PIL, the same preprocess,
+  DataLoader batching and workers, device/precision, normalisation, numpy output);
+- objm matcher, cold cache: ``ClipSemFeatMatcher.prepare`` with an empty embedding cache
+  (hashing, cache lookups and writes on top of the extractor).
+
+Goals: extractor / bare >= 0.8; matcher (cold cache) / bare >= 0.9 (issue 17 asks 0.9 of
+the whole cold ``objm run``, preprocessing overlapped with the forward).
 
 Usage::
 
-    python benchmarks/embedding_throughput.py                     # ViT-B-32, 256 crops
-    python benchmarks/embedding_throughput.py --model objm-tiny-clip --crops 128   # seconds on a CPU
+    python benchmarks/embedding_throughput.py                          # ViT-B-32 (openai tag), 16/64/256
+    python benchmarks/embedding_throughput.py --batch-sizes 64 --repeats 3
+    python benchmarks/embedding_throughput.py --model objm-tiny-clip --pretrained none   # seconds on a CPU
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+from typing import Any
 
-from _common import crop_pool, machine, use_temporary_cache
+from _common import Goal, Record, alternating_medians, crop_pool, machine, median, print_records, use_temporary_cache
+
+GOAL_EXTRACTOR, GOAL_MATCHER = 0.8, 0.9
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", default="ViT-B-32", help="open_clip architecture (random weights)")
-    parser.add_argument("--crops", type=int, default=256)
-    parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+def parser() -> argparse.ArgumentParser:
+    """The command line (``run`` builds its arguments with it too)."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", default="ViT-B-32", help="open_clip architecture (random weights)")
+    p.add_argument("--pretrained", default="openai",
+                   help="pretrained tag whose architecture flags and preprocessing apply (no weights are loaded); "
+                        "'none' for none")
+    p.add_argument("--batch-sizes", type=int, nargs="+", default=[16, 64, 256])
+    p.add_argument("--crops", type=int, default=256, help="crops per measurement (at least --min-batches batches)")
+    p.add_argument("--min-batches", type=int, default=2, help="each measurement covers at least this many batches")
+    p.add_argument("--matcher-at", type=int, nargs="*", default=None,
+                   help="batch sizes at which the cold-cache matcher is timed too (default: all; none: never)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--precision", default="auto", help="auto (fp16 on CUDA, else fp32), fp32, fp16, bf16")
+    p.add_argument("--repeats", type=int, default=5, help="alternating repeats; the median is reported")
+    return p
 
+
+#: Arguments of ``run(quick=True)``: one batch per size, three repeats, the matcher at batch 64 only.
+QUICK = ["--crops", "0", "--min-batches", "1", "--repeats", "3", "--matcher-at", "64"]
+
+
+def run(quick: bool) -> list[Record]:
+    """The records of one measurement (``--quick``: fewer crops and repeats; the same model and batch sizes)."""
+    return measure(parser().parse_args(QUICK if quick else []))
+
+
+def _quick_gelu_layers(model: Any) -> Any:
+    """QuickGELU modules in ``model`` (the openai tag's activation)."""
+    return sum(type(m).__name__ == "QuickGELU" for m in model.modules())
+
+
+def measure(args: argparse.Namespace) -> list[Record]:
+    """Measure, print the detail lines, and return the records."""
     import open_clip
     import torch
 
-    from objm.embedding.devices import resolve_device, resolve_dtype
-    from objm_plugins.extractors._torch_base import crop_to_pil
-    from objm_plugins.extractors.clip import ClipExtractor
+    from objm_plugins.extractors._torch_base import crop_to_pil, quiet_library_logs
+    from objm_plugins.extractors.clip import ClipExtractor, _tag_cfg
     from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher
 
+    pretrained = None if str(args.pretrained).lower() in ("none", "null", "") else args.pretrained
     if args.model == "objm-tiny-clip":
-        from pathlib import Path
         import tempfile
+        from pathlib import Path
 
         from tiny_models import register_tiny_clip
 
         register_tiny_clip(Path(tempfile.mkdtemp()))
     use_temporary_cache("throughput")
-    crops = [c for per_class in crop_pool(16, max(1, args.crops // 16)) for c in per_class][: args.crops]
-    device = resolve_device(args.device)
-    dtype = resolve_dtype(device, "auto")
+    sizes = sorted(set(args.batch_sizes))
+    n_max = max(max(args.crops, args.min_batches * bs) for bs in sizes)
+    all_crops = [c for per_class in crop_pool(16, max(1, -(-n_max // 16))) for c in per_class][:n_max]
 
-    ours = ClipExtractor(model=args.model, pretrained=None, allow_random_weights=True, device=args.device,
-                         batch_size=args.batch_size)
-    bare, _, preprocess = open_clip.create_model_and_transforms(args.model, pretrained=None)
+    ours = ClipExtractor(model=args.model, pretrained=pretrained, allow_random_weights=True, device=args.device,
+                         batch_size=sizes[0], precision=args.precision)
+    device, dtype = ours.device, ours.dtype
+    tag = _tag_cfg(args.model, pretrained)
+    pp = {f"image_{k}": tag[k] for k in ("mean", "std", "interpolation", "resize_mode") if k in tag}
+    with quiet_library_logs():  # open_clip's "initialized randomly" line: the weights are loaded next
+        bare, _, preprocess = open_clip.create_model_and_transforms(
+            args.model, pretrained=None, force_quick_gelu=bool(tag.get("quick_gelu")), **pp)
+    bare.load_state_dict(ours.model.state_dict())  # the same weights: the same embeddings
     bare = bare.eval().to(device=device, dtype=dtype)
+    sync = torch.cuda.synchronize if device.type == "cuda" else None
 
-    def run_bare() -> None:
+    def bare_embed(crops: list) -> Any:
+        out = []
         with torch.inference_mode():
-            for a in range(0, len(crops), args.batch_size):
-                batch = torch.stack([preprocess(crop_to_pil(c)) for c in crops[a:a + args.batch_size]])
-                bare.encode_image(batch.to(device, dtype=dtype)).float().cpu()
+            for a in range(0, len(crops), state["batch"]):
+                batch = torch.stack([preprocess(crop_to_pil(c)) for c in crops[a:a + state["batch"]]])
+                out.append(torch.nn.functional.normalize(bare.encode_image(batch.to(device, dtype=dtype)).float(),
+                                                         dim=-1).cpu())
+        return torch.cat(out).numpy()
 
-    def run_ours() -> None:
-        ours.encode_images(crops)
-
-    def run_matcher() -> None:
+    def matcher_embed(crops: list) -> None:
         use_temporary_cache("throughput-cold")  # every repeat starts cold: all crops embedded
         m = ClipSemFeatMatcher.from_extractor(ours)
         m.prepare(crops)
         assert m.stats()["crops_embedded"] == len(crops)
 
-    sides = (("bare open_clip", run_bare), ("objm extractor", run_ours), ("objm matcher, cold cache", run_matcher))
-    for _, fn in sides:
-        fn()  # warm-up: model build, cuDNN autotuning, allocator
-    # Interleaved repeats, best of each: load from other processes hits all sides alike.
-    timings: dict[str, float] = {name: float("inf") for name, _ in sides}
-    for _ in range(args.repeats):
-        for name, fn in sides:
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            t = time.perf_counter()
-            fn()
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            timings[name] = min(timings[name], time.perf_counter() - t)
-
-    print(f"# embedding throughput: {args.model}, {len(crops)} crops, batch {args.batch_size}, "
-          f"{device} {str(dtype).replace('torch.', '')}, random weights")
+    state = {"batch": sizes[0]}
+    probe = all_crops[:8]
+    cosine = float((bare_embed(probe) * ours.encode_images(probe)).sum(1).min())
+    matcher_at = sizes if args.matcher_at is None else sorted(set(args.matcher_at) & set(sizes))
+    print(f"# embedding throughput: {args.model} (pretrained tag {pretrained or 'none'}: "
+          f"{_quick_gelu_layers(ours.model)} QuickGELU layers; random weights), {device} "
+          f"{str(dtype).replace('torch.', '')}, {args.repeats} alternating repeats, median")
     print(f"# {machine()}")
-    base = len(crops) / timings["bare open_clip"]
-    for name, seconds in timings.items():
-        rate = len(crops) / seconds
-        print(f"{name:28s} {rate:9.1f} crops/s   ratio vs bare {rate / base:5.2f}")
-    ratio = timings["bare open_clip"] / timings["objm extractor"]
-    print(f"RATIO objm/bare throughput = {ratio:.2f} (goal >= 0.8)")
+    print(f"# same model on both sides: cosine objm vs bare >= {cosine:.6f}")
+    records: list[Record] = []
+    first = True
+    for bs in sizes:
+        crops = all_crops[:max(args.crops, args.min_batches * bs)]
+        state["batch"] = ours.batch_size = bs  # one model for every batch size
+        sides = {"bare open_clip": lambda: bare_embed(crops), "objm extractor": lambda: ours.encode_images(crops)}
+        if bs in matcher_at:
+            sides["objm matcher, cold cache"] = lambda: matcher_embed(crops)
+        # Warm-up once (model build, allocator, cuDNN autotuning), then per size only on a GPU.
+        times = alternating_medians(sides, args.repeats, warmup=first or device.type == "cuda", sync=sync)
+        first = False
+        base = median(times["bare open_clip"])
+        notes = f"{args.model}/{pretrained or 'none'} random weights, {len(crops)} crops, {device} " \
+                f"{str(dtype).replace('torch.', '')}, median of {args.repeats}"
+        for name, ts in times.items():
+            t = median(ts)
+            rate, ratio = len(crops) / t, base / t
+            spread = f"{len(crops) / max(ts):.1f}–{len(crops) / min(ts):.1f}"
+            print(f"batch {bs:4d}  {name:26s} {rate:9.1f} crops/s (repeats {spread})   ratio vs bare {ratio:5.2f}")
+            goal = None if name == "bare open_clip" else \
+                Goal(f"objm / bare >= {GOAL_EXTRACTOR}", GOAL_EXTRACTOR, ">=", "ratio") if name == "objm extractor" \
+                else Goal(f"objm / bare >= {GOAL_MATCHER}", GOAL_MATCHER, ">=", "ratio")
+            records.append(Record(name=f"{name}, batch {bs}", figure=rate, unit="crops/s", goal=goal,
+                                  ratio=None if goal is None else ratio,
+                                  ratio_of="" if goal is None else "objm / bare open_clip throughput", notes=notes))
+        print(f"RATIO batch {bs}: objm/bare throughput = {base / median(times['objm extractor']):.2f} "
+              f"(goal >= {GOAL_EXTRACTOR})")
+    return records
+
+
+def main() -> None:
+    records = measure(parser().parse_args())
+    print_records(records)
 
 
 if __name__ == "__main__":

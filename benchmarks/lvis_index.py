@@ -4,6 +4,8 @@
     python benchmarks/lvis_index.py --scale 0.1     # a tenth of that, for a quick look
     python benchmarks/lvis_index.py --keep DIR      # keep (and reuse) the synthetic file in DIR
 
+(``run_all.py --quick`` runs it at scale 0.05; ``--full`` at scale 1.)
+
 It writes ``lvis_v1_train.json`` in LVIS v1's format (polygon segmentations of ~42 points,
 as long as LVIS train's average; Zipf-distributed categories, the shipped 40 class names
 among the most frequent), then, each in a fresh process so peak memory is the step's own:
@@ -27,12 +29,25 @@ import tempfile
 import time
 from pathlib import Path
 
+from _common import Goal, Record, print_records
+
 GOAL_FIRST_S, GOAL_FIRST_MB, GOAL_LOAD_S = 120.0, 4096.0, 5.0
 N_ANNOTATIONS, N_IMAGES, N_CATEGORIES = 1_270_000, 100_000, 1203
 
 
-def write_synthetic(path: Path, scale: float, seed: int = 0) -> dict[str, int]:
-    """Stream an LVIS-format file of ``scale`` x LVIS train's size to ``path``."""
+def write_synthetic(path: Path, scale: float, seed: int = 0, image_sizes: "np.ndarray | None" = None) -> dict[str, int]:
+    """Stream an LVIS-format file of ``scale`` x LVIS train's size to ``path``.
+
+    Args:
+        path: the file to write (atomically: a ``.tmp`` beside it, then renamed).
+        scale: fraction of LVIS train's annotation and image counts.
+        seed: the generator's seed.
+        image_sizes: ``(n_images, 2)`` widths and heights, one row per image (image ``i`` is row
+            ``(i - 1) % len``); None: every image 640×480 (this script's file, unchanged).
+
+    Returns:
+        The annotation and image counts.
+    """
     import numpy as np
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "datasets"))
@@ -40,6 +55,10 @@ def write_synthetic(path: Path, scale: float, seed: int = 0) -> dict[str, int]:
 
     rng = np.random.default_rng(seed)
     n_ann, n_img = int(N_ANNOTATIONS * scale), max(1000, int(N_IMAGES * scale))
+    if image_sizes is not None:
+        sizes = np.asarray(image_sizes, dtype=np.int64)[np.arange(n_img) % len(image_sizes)]
+    else:
+        sizes = None
     names = [f"synthetic_category_{k:04d}" for k in range(N_CATEGORIES)]
     ranks = np.linspace(5, 195, 40).astype(int)  # the shipped classes sit among the 200 most frequent
     for name, rank in zip(default_classes(), ranks):
@@ -61,7 +80,12 @@ def write_synthetic(path: Path, scale: float, seed: int = 0) -> dict[str, int]:
             # Simple (star-shaped) polygons of 42 points around a centre, as object outlines are:
             # LVIS train's polygons average about that many points.
             radius = np.clip(np.exp(rng.normal(3.2, 0.8, size=m)), 3, 200)
-            cx, cy = rng.uniform(radius, 640 - radius), rng.uniform(radius, 480 - radius)
+            if sizes is None:
+                width, height = 640, 480
+            else:  # each polygon inside its own image
+                width, height = sizes[imgs - 1, 0], sizes[imgs - 1, 1]
+                radius = np.minimum(radius, np.minimum(width, height) / 2.5)
+            cx, cy = rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)
             angle = np.sort(rng.uniform(0, 2 * np.pi, size=(m, 42)), axis=1)
             r = radius[:, None] * rng.uniform(0.8, 1.2, size=(m, 42))
             xs, ys = np.round(cx[:, None] + r * np.cos(angle), 2), np.round(cy[:, None] + r * np.sin(angle), 2)
@@ -76,7 +100,8 @@ def write_synthetic(path: Path, scale: float, seed: int = 0) -> dict[str, int]:
         fh.write('], "images": [')
         for i in range(1, n_img + 1):
             img = {"date_captured": "2013-11-14 11:18:45", "neg_category_ids": [1, 2, 3],
-                   "id": i, "license": 1, "height": 480, "width": 640,
+                   "id": i, "license": 1, "height": 480 if sizes is None else int(sizes[i - 1, 1]),
+                   "width": 640 if sizes is None else int(sizes[i - 1, 0]),
                    "flickr_url": f"http://farm1.staticflickr.com/{i}.jpg",
                    "coco_url": f"http://images.cocodataset.org/train2017/{i:012d}.jpg",
                    "not_exhaustive_category_ids": [4, 5]}
@@ -124,15 +149,30 @@ def _run_child(mode: str, path: Path, index_dir: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
+    """The command line (``run`` builds its arguments with it too)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scale", type=float, default=1.0, help="fraction of LVIS train's size (default 1)")
     parser.add_argument("--keep", type=Path, default=None, help="folder to keep (and reuse) the synthetic file in")
     parser.add_argument("--child", nargs=3, metavar=("MODE", "FILE", "INDEX_DIR"), help=argparse.SUPPRESS)
-    args = parser.parse_args()
+    return parser
+
+
+def run(quick: bool) -> list[Record]:
+    """The records of one measurement (``--quick``: scale 0.05; full: LVIS train's size)."""
+    return measure(parser().parse_args(["--scale", "0.05"] if quick else []))
+
+
+def main() -> None:
+    args = parser().parse_args()
     if args.child:
         _child(*args.child)
         return
+    print_records(measure(args))
+
+
+def measure(args: argparse.Namespace) -> list[Record]:
+    """Write (or reuse) the synthetic file, time both steps in fresh processes, print and return the records."""
     with tempfile.TemporaryDirectory(prefix="objm-lvis-bench-") as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
@@ -154,6 +194,17 @@ def main() -> None:
               f"(goal {GOAL_LOAD_S:.0f} s: ratio {later['seconds'] / GOAL_LOAD_S:.4f})")
         if args.scale != 1.0:
             print(f"note: scale {args.scale:g}; the goals are for scale 1")
+        size = path.stat().st_size
+    notes = (f"synthetic LVIS train x{args.scale:g}: {size / 1e9:.2f} GB JSON, {first['instances']:,} kept instances, "
+             f"fresh process" + ("" if args.scale == 1.0 else "; the goals are for scale 1"))
+    return [
+        Record("first index, time", first["seconds"], "s", Goal(f"< {GOAL_FIRST_S:g} s", GOAL_FIRST_S, "<"),
+               ratio=first["seconds"] / GOAL_FIRST_S, ratio_of="time / goal", notes=notes),
+        Record("first index, peak memory", first["peak_mb"], "MB", Goal(f"< {GOAL_FIRST_MB:g} MB", GOAL_FIRST_MB, "<"),
+               ratio=first["peak_mb"] / GOAL_FIRST_MB, ratio_of="memory / goal", notes=notes),
+        Record("later load, time", later["seconds"], "s", Goal(f"< {GOAL_LOAD_S:g} s", GOAL_LOAD_S, "<"),
+               ratio=later["seconds"] / GOAL_LOAD_S, ratio_of="time / goal", notes=notes),
+    ]
 
 
 if __name__ == "__main__":

@@ -5,26 +5,29 @@ The matching stage alone: every crop's embedding is already known (as after
 the visual matchers (``S = v_t v_sᵀ``) and CLIP-SemFeat (-N and -K, K = 40 labels as in
 the paper's LVIS subset), two ways, side by side:
 
-- per problem: ``matcher.similarity`` then ``hungarian_assignment`` (the pipeline's loop today);
-- vectorised: ``matcher.similarity_many`` over chunks (batched matrix products over the
-  problems' unique crops), then ``hungarian_assignment`` per problem (scipy, in C).
+- per problem: ``matcher.similarity`` then ``hungarian_assignment``, one problem at a time
+  (what a matcher without ``similarity_many`` gets);
+- vectorised: ``matcher.similarity_many`` over chunks of ``--chunk-size`` problems (batched
+  matrix products over the problems' unique crops), then ``hungarian_assignment`` per
+  problem (scipy, in C) — the pipeline's loop today (``objm run``'s scorer makes one
+  ``similarity_many`` call per chunk of ``chunk_size`` = 256 problems for a matcher that has it).
 
-Both must give identical assignments.
+Both must give identical assignments. Times are medians over alternating repeats.
 
 Usage::
 
     python benchmarks/matching_speed.py                    # 20,000 problems, 20-way, d = 512
+    python benchmarks/matching_speed.py --problems 5000    # the figure is also scaled to 20,000
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import time
 
 import numpy as np
 
-from _common import machine
+from _common import Goal, Record, alternating_medians, machine, median, print_records
 from objm.types import Crop, MatchingProblem
 
 
@@ -74,7 +77,11 @@ def build(n_problems: int, n_way: int, n_classes: int, per_class: int, dim: int,
     return problems, table
 
 
-def main() -> None:
+GOAL_S, GOAL_PROBLEMS = 2.0, 20_000
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line (``run`` builds its arguments with it too)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", type=int, default=20_000)
     parser.add_argument("--n-way", type=int, default=20)
@@ -82,9 +89,21 @@ def main() -> None:
     parser.add_argument("--per-class", type=int, default=900, help="~36,000 crops, as the paper's LVIS subset")
     parser.add_argument("--dim", type=int, default=512, help="embedding dimension (CLIP ViT-B-32: 512)")
     parser.add_argument("--chunk-size", type=int, default=256, help="problems per similarity_many call")
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many timings")
-    args = parser.parse_args()
+    parser.add_argument("--repeats", type=int, default=3, help="alternating repeats; the median is reported")
+    return parser
 
+
+def run(quick: bool) -> list[Record]:
+    """The records of one measurement (``--quick``: 5,000 problems, the figure scaled to 20,000)."""
+    return measure(parser().parse_args(["--problems", "5000"] if quick else []))
+
+
+def main() -> None:
+    print_records(measure(parser().parse_args()))
+
+
+def measure(args: argparse.Namespace) -> list[Record]:
+    """Measure, print the detail lines, and return the records."""
     from objm.method.assignment import hungarian_assignment
     from objm.method.metrics import score_problem
     from objm_plugins.matchers.clip_semfeat import ClipSemFeatMatcher
@@ -106,9 +125,11 @@ def main() -> None:
           f"embeddings given; Hungarian assignment")
     print(f"# {machine()}")
     worst = 0.0
+    records: list[Record] = []
     for name, m in matchers.items():
         m.prepare(crops)  # "embeddings given": looked up before the clock starts
         m.label_features(problems[0].labels) if hasattr(m, "label_features") else None
+
         def per_problem():
             return [hungarian_assignment(m.similarity(p.source, p.target, p.labels)) for p in problems]
 
@@ -118,21 +139,28 @@ def main() -> None:
                 out.extend(hungarian_assignment(s) for s in m.similarity_many(problems[a:a + args.chunk_size]))
             return out
 
-        # Best of --repeats, interleaved: other processes' load hits both sides alike.
-        t_loop = t_vec = float("inf")
-        for _ in range(args.repeats):
-            t = time.perf_counter()
-            loop = per_problem()
-            t_loop = min(t_loop, time.perf_counter() - t)
-            t = time.perf_counter()
-            vec = vectorised()
-            t_vec = min(t_vec, time.perf_counter() - t)
+        # Medians over alternating repeats: other processes' load hits both sides alike.
+        got: dict[str, list] = {}
+        times = alternating_medians({"per problem": lambda: got.__setitem__("loop", per_problem()),
+                                     "vectorised": lambda: got.__setitem__("vec", vectorised())},
+                                    args.repeats, warmup=False)
+        t_loop, t_vec = median(times["per problem"]), median(times["vectorised"])
+        loop, vec = got["loop"], got["vec"]
         same = all(np.array_equal(x, y) for x, y in zip(loop, vec))
         acc = sum(score_problem(p, a).correct for p, a in zip(problems, vec)) / (args.n_way * len(problems))
         worst = max(worst, t_vec)
         print(f"{name:24s} per problem {t_loop:6.2f} s   vectorised {t_vec:6.2f} s   "
               f"speed-up {t_loop / t_vec:4.1f}x   identical assignments {same}   accuracy {100 * acc:5.1f}%")
-    print(f"RATIO slowest vectorised matching stage / 2 s goal = {worst / 2.0:.2f} ({worst:.2f} s; goal < 1)")
+        scale = GOAL_PROBLEMS / args.problems
+        records.append(Record(
+            name=f"{name}, vectorised", figure=t_vec * scale, unit=f"s / {GOAL_PROBLEMS:,} problems",
+            goal=Goal(f"< {GOAL_S:g} s for {GOAL_PROBLEMS:,} {args.n_way}-way problems", GOAL_S, "<"),
+            ratio=t_loop / t_vec, ratio_of="per-problem loop / vectorised time",
+            notes=f"{args.problems:,} {args.n_way}-way problems" + (f" (scaled x{scale:g})" if scale != 1 else "")
+                  + f", d = {args.dim}, median of {args.repeats}; identical assignments: {same}"))
+    print(f"RATIO slowest vectorised matching stage / 2 s goal = {worst * GOAL_PROBLEMS / args.problems / GOAL_S:.2f} "
+          f"({worst:.2f} s for {args.problems:,} problems; goal < 1)")
+    return records
 
 
 if __name__ == "__main__":
