@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import logging
 import math
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -30,8 +29,12 @@ from objm.config.compose import plugin_name
 from objm.config.knobs import Knobs, validate_knobs
 from objm.config.plugins import build_plugin
 from objm.errors import DataError, ObjmError
+from objm.method.calibration import (Calibration, assigner_identity, config_calibration, matcher_identity,
+                                     verify_calibration)
+from objm.method.metrics import open_world_metrics
 from objm.protocols import ReportsStats, SizedDataset, accepts_keyword
-from objm.runs.header import results_header
+from objm.runs.header import results_header, weights_identity
+from objm.runs.resume import summed_open_world
 from objm.runs.rundir import PRESENTATION_KNOBS, RunDir
 from objm.runs.sharding import numbered_ids, shard_problems
 from objm.runs.steps import open_run_dir, resolved_config
@@ -39,7 +42,7 @@ from objm.runs.timer import StageTimer
 from objm.types import MatchingProblem, ProblemFailure
 
 __all__ = ["run_benchmark", "Plugins", "build_plugins", "scored_problems", "plan_problems", "score_chunks",
-           "plot_chosen_problem", "write_results", "problem_record"]
+           "plot_chosen_problem", "write_results", "problem_record", "check_calibration"]
 
 log = logging.getLogger("objm.run")
 
@@ -66,19 +69,23 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
     knobs = validate_knobs(cfg)  # a bad knob fails before the directory is touched
     with RunDir(run_dir).lock():
         resolved = resolved_config(cfg)
+        calibration = config_calibration(resolved)  # assigner.calibration=FILE: its hash joins the config's
         finished = _reusable(run_dir, resolved, knobs)
         if finished is not None:
             return finished
         plugins = build_plugins(cfg, choices)  # a bad option fails here, before anything is written
+        check_calibration(calibration, plugins, resolved)
         rd, resumed = open_run_dir(run_dir, resolved, overrides)
         done = scored_problems(rd, resolved, plugins.dataset, knobs, resumed)
         problems, total, dataset_total = plan_problems(plugins.dataset, knobs, set(done))
-        plots = _run_plots(rd, knobs, plugins.matcher_label)
+        plots = _run_plots(rd, knobs, plugins.matcher_label,
+                           random_weights=weights_identity(plugins.matcher) == "random")
         scorer = ChunkScorer(plugins.matcher, plugins.assigner, plugins.matcher_name, plots, timer, dict(done))
         score_chunks(scorer, problems, rd, resolved, knobs, total, show_progress)
         plot_chosen_problem(scorer, plugins.dataset, knobs.seed)
         plots.write()
-        return write_results(rd, cfg, resolved, knobs, plugins, scorer, dataset_total, choices)
+        return write_results(rd, cfg, resolved, knobs, plugins, scorer, dataset_total, choices,
+                             calibration=calibration)
 
 
 @dataclass(frozen=True)
@@ -95,7 +102,9 @@ class Plugins:
 def build_plugins(cfg: DictConfig, choices: dict[str, str] | None = None) -> Plugins:
     """Construct the dataset, matcher and assigner (a bad option fails before anything is written)."""
     matcher_name = plugin_name(cfg.matcher, "matcher")
-    return Plugins(dataset=build_plugin("dataset", cfg.dataset), matcher=build_plugin("matcher", cfg.matcher),
+    # The dataset first: a missing dataset is reported before absent weights (whose lookup may need the network).
+    dataset = build_plugin("dataset", cfg.dataset)
+    return Plugins(dataset=dataset, matcher=build_plugin("matcher", cfg.matcher),
                    assigner=build_plugin("assigner", cfg.assigner), matcher_name=matcher_name,
                    matcher_label=str((choices or {}).get("matcher", matcher_name)))
 
@@ -127,17 +136,19 @@ def score_chunks(scorer: ChunkScorer, problems: Iterator[Any], rd: RunDir, resol
         DataError: more problems could not be built than ``max_failure_rate`` allows (after
             the chunk's good problems are saved).
     """
-    from objm.console import progress
+    from objm.runs.progress import Stages
 
     # max_failure_rate=0 allows none; any other rate allows at least one.
     allowed = 0 if knobs.max_failure_rate == 0 else max(1, math.floor(knobs.max_failure_rate * total + 1e-9))
-    bar = progress()
-    task = bar.add_task("matching", total=total, completed=min(len(scorer.records), total))
-    scorer.advance = lambda n: bar.update(task, advance=n)
     try:
-        with rd.problem_log(resolved) as plog, rd.failure_log() as flog, (bar if show_progress else nullcontext()):
+        with rd.problem_log(resolved) as plog, rd.failure_log() as flog, Stages(show=show_progress) as stages:
+            # The stages, as they start: problems (built by the dataset; a rendering one adds "rendering"),
+            # "embedding" (an embedding matcher's crops, objm.embedding), matching (an earlier run's included).
+            already = min(len(scorer.records), total)
+            scorer.advance = stages.stage("matching", total=total, unit="problems", done=already).advance
+            built = _built(problems, stages.stage("problems", total=total - already, unit="problems"))
             scorer.timer.restart_lap()
-            for chunk in chunks(problems, knobs.chunk_size):
+            for chunk in chunks(built, knobs.chunk_size):
                 scorer.timer.lap("problems")
                 scorer.score_chunk(chunk, plog, flog)
                 if scorer.failures > allowed:
@@ -146,12 +157,23 @@ def score_chunks(scorer: ChunkScorer, problems: Iterator[Any], rd: RunDir, resol
                         f"{knobs.max_failure_rate} allows; see {rd.failures_path}",
                         hint="fix or re-fetch the data, or raise max_failure_rate")
     except KeyboardInterrupt:
-        log.warning("interrupted: %d problem(s) saved in %s; rerun with hydra.run.dir=%s to resume",
-                    len(scorer.records), rd.problems_path, rd.path)
+        from objm.runs.runlog import resume_hint
+
+        log.warning("interrupted: %d problem(s) saved in %s; %s to resume",
+                    len(scorer.records), rd.problems_path, resume_hint(rd.path))
         raise
     except ObjmError as exc:
         log.error("stopped: %s (%d problem(s) saved in %s)", exc, len(scorer.records), rd.problems_path)
         raise
+
+
+def _built(problems: Iterator[Any], stage: Any) -> Iterator[Any]:
+    """The dataset's problems, counted on the ``problems`` progress stage as each is built."""
+    stage.start()
+    for problem in problems:
+        stage.advance(1, **({"failed": 1} if isinstance(problem, ProblemFailure) else {}))
+        yield problem
+    stage.finish()
 
 
 def plot_chosen_problem(scorer: ChunkScorer, dataset: Any, seed: int) -> None:
@@ -166,11 +188,18 @@ def plot_chosen_problem(scorer: ChunkScorer, dataset: Any, seed: int) -> None:
 
 
 def write_results(rd: RunDir, cfg: DictConfig, resolved: dict[str, Any], knobs: Knobs, plugins: Plugins,
-                  scorer: ChunkScorer, dataset_total: int, choices: dict[str, str] | None) -> dict[str, Any]:
-    """The metrics over every record, old and new, and the header: written to ``results.json``."""
+                  scorer: ChunkScorer, dataset_total: int, choices: dict[str, str] | None,
+                  calibration: Calibration | None = None) -> dict[str, Any]:
+    """The metrics over every record, old and new, and the header: written to ``results.json``.
+
+    ``metrics`` holds the paper's accuracy (``accuracy``, ``correct``, ``valid``) and the
+    open-world figures (:func:`objm.method.metrics.open_world_metrics`); ``calibration`` the
+    calibration file the assigner used (its path, blake2b and what it set), where there is one.
+    """
     records = scorer.records
     correct = sum(int(r["correct"]) for r in records.values())
     valid = sum(int(r["valid"]) for r in records.values())
+    open_world = open_world_metrics(summed_open_world(records.values()))
     scorer.timer.seconds["total"] = scorer.timer.elapsed()
     mstats = _plugin_stats(plugins.matcher)
     results = results_header("run", seed=knobs.seed, model=plugins.matcher, choices=choices,
@@ -178,12 +207,15 @@ def write_results(rd: RunDir, cfg: DictConfig, resolved: dict[str, Any], knobs: 
                              config_hash=rd.seal_for(resolved)[0], run_dir=rd.path, device=knobs.device,
                              timings=scorer.timer.rounded(4))
     results.update({
-        "metrics": {"accuracy": correct / valid if valid else None, "correct": correct, "valid": valid},
+        "metrics": {"accuracy": correct / valid if valid else None, "correct": correct, "valid": valid,
+                    **open_world},
         "n_problems": len(records),
         # "i/n" of a sharded run (its metrics cover only its problems; `objm report` merges shards).
         "shard": None if knobs.shard is None else f"{knobs.shard[0]}/{knobs.shard[1]}",
-        "dataset_problems": dataset_total, "setting": _setting(cfg.dataset), "n_way": knobs.n_way,
-        # What the problems really held (apc and folder problems bring their own sizes).
+        # The dataset's n_way where it takes one (sim, lvis); null where its problems bring their own
+        # sizes (folder, apc): objects_per_problem says what they held.
+        "dataset_problems": dataset_total, "setting": _setting(cfg.dataset), "n_way": _n_way(cfg.dataset),
+        "objects_per_problem": _objects_per_problem(records.values()),
         "sources_per_problem": _size_range(records.values()),
         "dataset": plugin_name(cfg.dataset, "dataset"), "matcher": plugin_name(cfg.matcher, "matcher"),
         "assigner": plugin_name(cfg.assigner, "assigner"),
@@ -191,6 +223,8 @@ def write_results(rd: RunDir, cfg: DictConfig, resolved: dict[str, Any], knobs: 
         "matcher_stats": mstats, "failures": scorer.failures,
         "problems_reused": len(records) - scorer.new, "problems_scored": scorer.new,
     })
+    if calibration is not None:
+        results["calibration"] = calibration.summary()
     extra = _plugin_stats(plugins.dataset)
     if extra:
         results["dataset_stats"] = extra
@@ -202,12 +236,36 @@ def write_results(rd: RunDir, cfg: DictConfig, resolved: dict[str, Any], knobs: 
     return results
 
 
-def _run_plots(rd: RunDir, knobs: Knobs, matcher_label: str) -> Any:
-    """The run's plots (``plots=true``): the first ``plot_problems`` problems and ``plot_problem``."""
+def check_calibration(calibration: Calibration | None, plugins: Plugins, resolved: dict[str, Any]) -> None:
+    """Refuse a calibration file fitted for another matcher (or assigner) than this run's, in one line."""
+    if calibration is None:
+        return
+    verify_calibration(calibration,
+                       matcher_identity(plugins.matcher_name, resolved["matcher"], weights_identity(plugins.matcher)),
+                       assigner_identity(str(resolved["assigner"].get("_name_")), resolved["assigner"]))
+
+
+def _run_plots(rd: RunDir, knobs: Knobs, matcher_label: str, *, random_weights: bool = False) -> Any:
+    """The run's plots (``plots=true``): the first ``plot_problems`` problems and ``plot_problem``
+    (each marked "random weights" when the matcher's are)."""
     from objm.reports.plots import RunPlots
 
     return RunPlots(rd.path / "plots", enabled=knobs.plots, first=knobs.plot_problems,
-                    problem_id=knobs.plot_problem, matcher=matcher_label)
+                    problem_id=knobs.plot_problem, matcher=matcher_label, random_weights=random_weights)
+
+
+def _n_way(node: DictConfig) -> int | None:
+    """The objects per problem the dataset was asked for (its ``n_way``), None when it takes none."""
+    value = node.get("n_way") if "n_way" in node else None
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
+def _objects_per_problem(records: Any) -> dict[str, Any] | None:
+    """``{min, max, mean}`` objects per scored problem (the current scene's, as ``sources_per_problem``); None when none."""
+    sizes = [len(r["source"]) for r in records if "source" in r]
+    if not sizes:
+        return None
+    return {"min": min(sizes), "max": max(sizes), "mean": round(sum(sizes) / len(sizes), 4)}
 
 
 def _size_range(records: Any) -> list[int] | None:

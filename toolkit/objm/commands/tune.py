@@ -25,7 +25,9 @@ from objm.prompts.selection import split_per_class
 from objm.prompts.tuning import (SELECTIONS, Candidate, TuningResult, current_candidates, file_candidates,
                                  merge_candidates, tune_prompts, typed_candidates)
 from objm.protocols import NamedModel, PromptedMatcher
+from objm.runs import progress
 from objm.runs.header import results_header, weights_identity
+from objm.runs.progress import Stages
 from objm.runs.timer import StageTimer
 
 __all__ = ["run_tuning", "check_options", "prompted_matcher", "gather_candidates", "tuning_meta", "write_tuning"]
@@ -47,7 +49,8 @@ def run_tuning(cfg: Any, *, shots: int = 3, keep: int = 2, candidate_files: Sequ
         use_current: the current prompt set's descriptions are candidates.
         use_lvis: LVIS synonyms as candidates; None = when the dataset is ``lvis``.
         ask: ``ask(label, current descriptions) -> str`` for typed candidates (``;``-separated), or None.
-        crops_dir: a folder of crops per class instead of the dataset.
+        crops_dir: a folder of crops per class instead of the dataset; None = the config's ``crops``
+            (``crops=DIR``, as ``objm classify`` takes it), else the dataset.
         templates: templates of typed/LVIS candidates and the file's top-level ones; None = the first
             candidate file's, else "A picture of a {}".
         selection: ``auto``, ``cosine`` or ``accuracy``.
@@ -59,20 +62,43 @@ def run_tuning(cfg: Any, *, shots: int = 3, keep: int = 2, candidate_files: Sequ
     """
     timer = StageTimer()
     knobs, out = check_options(cfg, shots, selection, out)
-    matcher, current = prompted_matcher(cfg)
+    if crops_dir in (None, ""):
+        crops_dir = cfg.get("crops") or None
+    # The dataset (or crop folder) before the matcher: a missing dataset is reported before absent weights.
     source = crop_source(cfg, knobs.seed, None if crops_dir is None else str(crops_dir))
+    matcher, current = prompted_matcher(cfg)
     for c in source.classes:  # a bad prompt set (prompts=file without a path…) fails before any embedding
         current.prompts(c)
     pool, templates = gather_candidates(cfg, source, current, candidate_files=candidate_files,
                                         use_current=use_current, use_lvis=use_lvis, ask=ask,
                                         from_folder=crops_dir is not None, templates=templates)
-    with timer.time("embedding"):
-        embedded = embed_crops(matcher, source, int(cfg.get("chunk_size", 256)), show_progress)
-    with timer.time("tuning"):
-        result = tune_prompts(matcher.extractor, embedded, source.classes, pool, current, shots=shots, keep=keep,
-                              seed=knobs.seed, selection=selection, templates=templates,
-                              meta=tuning_meta(matcher, source, pool))
+    # Stages as they start: problems and rendering (the dataset's crops), embedding (crops, cache hits),
+    # embedding prompts (the candidates' and the classes' text prompts), selecting (classes).
+    with Stages(show=show_progress) as stages:
+        with timer.time("embedding"):
+            embedded = embed_crops(matcher, source, int(cfg.get("chunk_size", 256)), show_progress)
+        for state in stages.states:  # the crops are done: their stages' clocks stop before the prompts'
+            stages.stage(state.name).finish()
+        with timer.time("tuning"):
+            result = tune_prompts(_ReportedTexts(matcher.extractor), embedded, source.classes, pool, current,
+                                  shots=shots, keep=keep, seed=knobs.seed, selection=selection, templates=templates,
+                                  meta=tuning_meta(matcher, source, pool))
     return result, write_tuning(out, result, knobs, matcher, timer)
+
+
+class _ReportedTexts:
+    """The text tower as :func:`tune_prompts` uses it (``encode_texts``), counted on the "embedding prompts" stage."""
+
+    def __init__(self, extractor: Any) -> None:
+        self._extractor = extractor
+
+    def encode_texts(self, texts: Sequence[str]) -> Any:
+        texts = list(texts)
+        if not texts:
+            return self._extractor.encode_texts(texts)
+        st = progress.stage("embedding prompts", unit="prompts")
+        st.add_total(len(texts))
+        return progress.reported_batches(self._extractor.encode_texts, texts, st)
 
 
 def check_options(cfg: DictConfig, shots: int, selection: str, out: Any) -> tuple[Knobs, Path]:
@@ -141,8 +167,9 @@ def gather_candidates(cfg: DictConfig, source: CropSource, current: Any, *, cand
                         for c in classes})
     pool = merge_candidates(classes, *sources)
     if not any(len(v) > 1 for v in pool.values()):
+        shipped = " (dataset=sim ships pkg://objm_datasets/sim_descriptions.yaml)" if dataset_name == "sim" else ""
         log.warning("no class has more than one candidate description: nothing to choose; "
-                    "add --candidates FILE, --interactive, or a prompt set with several descriptions")
+                    "add --candidates FILE%s, --interactive, or a prompt set with several descriptions", shipped)
     return pool, templates
 
 
