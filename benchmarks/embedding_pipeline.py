@@ -12,9 +12,12 @@ are a sim dataset's (``n_way=8``; renders come from objm's render cache, rendere
 Measured side by side at each batch size, on the same crops, as medians over alternating repeats
 (A B C, C B A, …):
 
-- bare open_clip forward: open_clip's own model (the same weights, checked: cosine printed) on
-  the crops *already preprocessed* into batches — only ``encode_image`` and the normalisation are
-  timed, so the ratio charges objm with all of its preprocessing;
+- bare open_clip forward: the open_clip model's ``encode_image`` and the normalisation, on the
+  crops *already preprocessed* into batches, so the ratio charges objm with all of its
+  preprocessing. It is the very model object objm runs (built by ``open_clip.create_model``;
+  checked against a model open_clip builds on its own: same modules, cosine printed): two copies
+  of the weights in memory ran at different speeds on a loaded machine, which would time the
+  copies, not the pipelines;
 - objm matcher, cold cache: ``ClipSemFeatMatcher.prepare(crops)`` — the call ``objm run`` makes
   per chunk — with an empty embedding cache each repeat and a progress display watching (as
   ``objm run`` has one): hashing, cache reads and writes, crop → PIL → the tag's transform in
@@ -164,7 +167,8 @@ def measure(args: argparse.Namespace) -> list[Record]:
     inline._model, inline._transform, inline._fill = ours.model, ours._transform, ours._fill  # one model
     inline._tokenizer = ours._tokenizer
     device, dtype = ours.device, ours.dtype
-    bare = _bare_model(ours)
+    bare = _bare_model(ours)  # open_clip's own build: checked equal below, then the model objm runs is timed
+    assert str(bare) == str(ours.model), "open_clip builds another architecture than objm's extractor"
     transform = ours._transform
     sync = torch.cuda.synchronize if device.type == "cuda" else None
 
@@ -172,9 +176,10 @@ def measure(args: argparse.Namespace) -> list[Record]:
         return [torch.stack([transform(crop_to_pil(c)) for c in crops[a:a + bs]]).to(device, dtype=dtype)
                 for a in range(0, len(crops), bs)]
 
-    def bare_forward(batches: list) -> Any:
+    def bare_forward(batches: list, model: Any = None) -> Any:
+        model = ours.model if model is None else model
         with torch.inference_mode():
-            return torch.cat([torch.nn.functional.normalize(bare.encode_image(b).float(), dim=-1).cpu()
+            return torch.cat([torch.nn.functional.normalize(model.encode_image(b).float(), dim=-1).cpu()
                               for b in batches]).numpy()
 
     def objm_cold(extractor: Any, crops: list) -> None:
@@ -186,7 +191,8 @@ def measure(args: argparse.Namespace) -> list[Record]:
         assert stats["crops_embedded"] == len(crops) and stats["cache_hits"] == 0, stats
 
     probe = all_crops[:8]
-    cosine = float((bare_forward(preprocessed(probe, 8)) * ours.encode_images(probe)).sum(1).min())
+    cosine = float((bare_forward(preprocessed(probe, 8), bare) * ours.encode_images(probe)).sum(1).min())
+    del bare
     preprocessed(all_crops[:16], 16)  # warm-up
     t = time.perf_counter()
     preprocessed(all_crops[:64], 64)
