@@ -20,10 +20,11 @@ Measured side by side at each batch size, on the same crops, as medians over alt
   copies, not the pipelines;
 - objm matcher, cold cache: ``ClipSemFeatMatcher.prepare(crops)`` — the call ``objm run`` makes
   per chunk — with an empty embedding cache each repeat and a progress display watching (as
-  ``objm run`` has one): hashing, cache reads and writes, crop → PIL → the tag's transform in
-  objm's CPU preprocessing thread, full batches, the forward, the labels' text features;
-- objm matcher, preprocessing in line (``num_workers=0``): the same, with the preprocessing
-  between forwards: what the overlap buys (at batch 64; ``--inline-at``).
+  ``objm run`` has one): hashing, cache reads and writes, crop → PIL → the tag's transform (in
+  line on the CPU, objm's default there), full batches, the forward, the labels' text features;
+- objm matcher, one preprocessing worker (``num_workers=1``): the same, with the preprocessing in
+  a DataLoader worker process overlapping the forward — what overlap buys on this machine
+  (``--workers-at``; on a CPU whose cores the forward already fills: nothing).
 
 ``--run-problems N`` adds one in-process ``objm run matcher=clip_semfeat n_problems=N plots=false``
 on a cold embedding cache: crops embedded per second of the whole command (start-up, model build,
@@ -61,8 +62,8 @@ def parser() -> argparse.ArgumentParser:
                    help="crops per measurement (at least two batches of the largest size, so that there is "
                         "something to overlap)")
     p.add_argument("--repeats", type=int, default=5, help="alternating repeats; the median is reported")
-    p.add_argument("--inline-at", type=int, nargs="*", default=[64],
-                   help="batch sizes at which the in-line preprocessing side is timed too")
+    p.add_argument("--workers-at", type=int, nargs="*", default=[64],
+                   help="batch sizes at which the one-worker side (num_workers=1) is timed too")
     p.add_argument("--run-problems", type=int, default=100,
                    help="problems of the end-to-end objm run (0: no run)")
     p.add_argument("--device", default="cpu")
@@ -162,10 +163,10 @@ def measure(args: argparse.Namespace) -> list[Record]:
     use_temporary_cache("pipeline")
     ours = ClipExtractor(model=MODEL, pretrained=PRETRAINED, allow_random_weights=True, device=args.device,
                          batch_size=sizes[0], precision=args.precision)
-    inline = ClipExtractor(model=MODEL, pretrained=PRETRAINED, allow_random_weights=True, device=args.device,
-                           batch_size=sizes[0], precision=args.precision, num_workers=0)
-    inline._model, inline._transform, inline._fill = ours.model, ours._transform, ours._fill  # one model
-    inline._tokenizer = ours._tokenizer
+    worker = ClipExtractor(model=MODEL, pretrained=PRETRAINED, allow_random_weights=True, device=args.device,
+                           batch_size=sizes[0], precision=args.precision, num_workers=1)
+    worker._model, worker._transform, worker._fill = ours.model, ours._transform, ours._fill  # one model
+    worker._tokenizer = ours._tokenizer
     device, dtype = ours.device, ours.dtype
     bare = _bare_model(ours)  # open_clip's own build: checked equal below, then the model objm runs is timed
     assert str(bare) == str(ours.model), "open_clip builds another architecture than objm's extractor"
@@ -206,12 +207,12 @@ def measure(args: argparse.Namespace) -> list[Record]:
     bare_rates: dict[int, float] = {}
     for bs in sizes:
         crops = all_crops[:max(args.crops, 2 * bs)]
-        ours.batch_size = inline.batch_size = bs  # one model for every batch size
+        ours.batch_size = worker.batch_size = bs  # one model for every batch size
         batches = preprocessed(crops, bs)
         sides = {"bare open_clip forward": lambda: bare_forward(batches),
                  "objm matcher, cold cache": lambda: objm_cold(ours, crops)}
-        if bs in (args.inline_at or []):
-            sides["objm matcher, in-line preprocessing"] = lambda: objm_cold(inline, crops)
+        if bs in (args.workers_at or []):
+            sides["objm matcher, 1 preprocessing worker"] = lambda: objm_cold(worker, crops)
         times = alternating_medians(sides, args.repeats, warmup=not records or device.type == "cuda", sync=sync)
         base = median(times["bare open_clip forward"])
         bare_rates[bs] = len(crops) / base

@@ -17,7 +17,7 @@ normalise: zscore  # per problem and part: zscore ((S - mean) / std over the mat
 allow_random_weights: false  # true: random initialisation of every model-backed part (tests and speed measurements only)
 device: ${device}  # auto (cuda > mps > cpu), cpu, cuda, cuda:N or mps
 batch_size: 64  # crops per forward pass
-num_workers: null  # DataLoader preprocessing worker processes; null = several on a GPU, one background thread on the CPU (overlapping the forward); 0 = in line
+num_workers: null  # DataLoader preprocessing worker processes; null = several on a GPU, none on the CPU (in line, a batch at a time: the forward keeps the cores busy)
 precision: ${oc.select:fidelity.precision,auto}  # (default auto, set in base.yaml's fidelity block) auto (fp16 on CUDA, else fp32), fp32, fp16 or bf16
 background: keep  # keep: the crop as the dataset cut it; mask: pixels outside the mask painted the mean colour
 cache: true  # embed each unique crop once, through the on-disk embedding cache (parts on one model share one pass)

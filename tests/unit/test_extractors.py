@@ -193,17 +193,19 @@ def test_worker_preprocessing_gives_the_same_embeddings(tiny_clip):
     np.testing.assert_allclose(workers.encode_images(crops), inline.encode_images(crops), atol=1e-6)
 
 
-def test_cpu_preprocessing_thread_gives_the_in_line_batches_and_reports_each(tiny_clip):
+def test_in_line_batches_are_full_and_reported_one_by_one(tiny_clip):
+    import torch
+
+    from objm_plugins.extractors._torch_base import _CropDataset
     from objm_plugins.extractors.clip import ClipExtractor
 
-    crops = [make_crop("green", f"g/{i}", seed=i) for i in range(7)]
-    inline = ClipExtractor(model=TINY_CLIP, pretrained=None, allow_random_weights=True, device="cpu",
-                           batch_size=3, num_workers=0)
-    auto = ClipExtractor(model=TINY_CLIP, pretrained=None, allow_random_weights=True, device="cpu", batch_size=3)
-    assert auto._prefetch(len(crops)) and not inline._prefetch(len(crops)) and not auto._prefetch(3)
-    assert [b.shape[0] for b in auto.batches(crops)] == [3, 3, 1]  # full batches, the last one the rest
+    crops = [make_crop("green", f"g/{i}", size=20 + 7 * i, seed=i) for i in range(7)]  # sizes 20..62 px
+    ext = ClipExtractor(model=TINY_CLIP, pretrained=None, allow_random_weights=True, device="cpu", batch_size=3)
+    assert [b.shape[0] for b in ext.batches(crops)] == [3, 3, 1]  # full batches, the last one the rest
+    data = _CropDataset(crops, ext._transform, "keep", ext._fill)
+    assert torch.equal(data.batch(0, 7), torch.stack([data[i] for i in range(7)]))  # what workers would collate
     reported: list[int] = []
-    np.testing.assert_array_equal(auto.encode_images(crops, on_batch=reported.append), inline.encode_images(crops))
+    ext.encode_images(crops, on_batch=reported.append)
     assert reported == [3, 3, 1]
 
 

@@ -15,11 +15,14 @@ Each model then applies its own published evaluation transform (open_clip's
 Inference runs in full batches of ``batch_size`` (only a call's last batch is smaller) under
 :func:`torch.inference_mode`, on ``device`` (``auto``: cuda > mps > cpu) in ``precision``
 (``auto``: float16 on CUDA; ``bf16`` runs the whole network in bfloat16, fast on CPUs with
-AVX-512 BF16/AMX). Preprocessing overlaps the forward pass: ``num_workers=N`` runs it in N
-DataLoader worker processes; ``null`` (automatic) in several such workers on a GPU and, on the
-CPU, in one background thread that prepares the next batches while the model runs the current
-one (no process start-up, and the forward keeps the cores); ``0`` runs it in line, between
-forwards. Every way gives the same tensors, hence the same embeddings.
+AVX-512 BF16/AMX). Preprocessing: ``num_workers=N`` runs it in N DataLoader worker processes,
+overlapped with the forward pass; ``null`` (automatic) does so on a GPU (several workers) and, on
+the CPU, runs it in line between forwards, a batch at a time: the forward already keeps every
+core busy there (preprocessing a sim crop costs ~1 ms beside ~40 ms of ViT-B-32 forward), and
+overlapping it bought nothing (``benchmarks/embedding_pipeline.py``, ViT-B-32 at batch 64 on 2
+cores: in line 0.92 of the bare forward, one worker process 0.91; a background thread, measured
+before it was removed, 0.91 against 0.95 in line). Every way gives the same tensors, hence the
+same embeddings.
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections import deque
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -108,7 +110,7 @@ def quiet_library_logs() -> Iterator[None]:
 
 
 class _CropDataset:
-    """Crops → preprocessed tensors (run in DataLoader workers)."""
+    """Crops → preprocessed tensors (one by one in DataLoader workers, or a batch at a time in line)."""
 
     def __init__(self, crops: Sequence[Crop], transform: Callable[[Any], Any], background: str,
                  fill: tuple[int, int, int]) -> None:
@@ -127,10 +129,6 @@ class _CropDataset:
         return torch.stack([self[i] for i in range(start, stop)])
 
 
-#: Batches the CPU preprocessing thread keeps ready ahead of the forward pass.
-PREFETCH_BATCHES = 2
-
-
 class TorchExtractor:
     """Base of the torch extractors: subclasses say which weights and how to build and run the model.
 
@@ -145,8 +143,8 @@ class TorchExtractor:
             ``weights_identity == "random"``.
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops per forward pass.
-        num_workers: DataLoader preprocessing worker processes; None = automatic (several on a GPU, a
-            background thread on the CPU); 0 = in line, between forwards.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (several on a GPU, in
+            line on the CPU); 0 = in line, between forwards.
         precision: ``auto`` (fp16 on CUDA, else fp32), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` or ``mask`` (see the module docstring).
         option: the config key of ``weights``, named in error messages.
@@ -277,10 +275,6 @@ class TorchExtractor:
             return self.num_workers
         return 0 if self.device_type == "cpu" else min(8, max(1, (os.cpu_count() or 2) - 1))
 
-    def _prefetch(self, n: int) -> bool:
-        """Whether ``n`` crops are preprocessed in a background thread (automatic workers on the CPU)."""
-        return self.num_workers is None and self.device_type == "cpu" and n > self.batch_size
-
     def _loader(self, crops: Sequence[Crop]) -> Any:
         from torch.utils.data import DataLoader
 
@@ -291,45 +285,18 @@ class TorchExtractor:
                           pin_memory=self.device.type == "cuda", persistent_workers=False,
                           prefetch_factor=4 if workers else None)
 
-    def _prefetched(self, crops: Sequence[Crop]) -> Iterator[Any]:
-        """Preprocessed batches, made in a background thread :data:`PREFETCH_BATCHES` ahead of the consumer.
-
-        PIL's resize and torch's tensor operations release the GIL, so the next batches are made
-        while the model runs the current one; the batches are exactly the in-line ones.
-        """
-        from concurrent.futures import ThreadPoolExecutor
-
-        assert self._transform is not None
-        data = _CropDataset(crops, self._transform, self.background, self._fill)
-        starts = iter(range(0, len(data), self.batch_size))
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="objm-preprocess") as pool:
-            def submit() -> None:
-                start = next(starts, None)
-                if start is not None:
-                    pending.append(pool.submit(data.batch, start, min(start + self.batch_size, len(data))))
-
-            pending: deque[Any] = deque()
-            try:
-                for _ in range(PREFETCH_BATCHES):
-                    submit()
-                while pending:
-                    batch = pending.popleft().result()
-                    submit()
-                    yield batch
-            finally:
-                for future in pending:  # the consumer stopped early (an error): drop the work ahead
-                    future.cancel()
-
     def batches(self, crops: Sequence[Crop]) -> Iterator[Any]:
         """The crops preprocessed, in full batches of ``batch_size`` (the last one may be smaller).
 
-        In line, in a background thread or in DataLoader workers (see the module docstring); the
-        model is built first (its transform is needed).
+        In DataLoader worker processes, or in line a batch at a time (see the module docstring);
+        the model is built first (its transform is needed).
         """
         self.model  # noqa: B018 - builds the model and its transform
-        if self._prefetch(len(crops)):
-            return self._prefetched(crops)
-        return iter(self._loader(crops))
+        if self._workers(len(crops)):
+            return iter(self._loader(crops))
+        assert self._transform is not None
+        data = _CropDataset(crops, self._transform, self.background, self._fill)
+        return (data.batch(a, min(a + self.batch_size, len(data))) for a in range(0, len(data), self.batch_size))
 
     def encode_images(self, crops: Sequence[Crop], on_batch: Callable[[int], None] | None = None) -> np.ndarray:
         """L2-normalised image features, ``F(f, X)``.

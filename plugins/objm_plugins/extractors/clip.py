@@ -89,8 +89,8 @@ class ClipExtractor(TorchExtractor):
         allow_random_weights: random initialisation instead (tests and speed measurements only).
         device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``.
         batch_size: crops (or texts) per forward pass.
-        num_workers: DataLoader preprocessing worker processes; None = automatic (a background thread
-            on the CPU), 0 = in line.
+        num_workers: DataLoader preprocessing worker processes; None = automatic (several on a GPU,
+            in line on the CPU), 0 = in line.
         precision: ``auto`` (fp16 on CUDA), ``fp32``, ``fp16`` or ``bf16``.
         background: ``keep`` (the crop as cut) or ``mask`` (non-object pixels → mean colour).
 
