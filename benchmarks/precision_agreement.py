@@ -3,8 +3,9 @@
 Issue 17 §3, start-up: a warm 50-problem ``objm run matcher=clip_semfeat`` (every crop and label in
 the embedding cache, renders in the render cache) should take <= 2 s with ``plots=false``, and
 plots <= 0.2 s a picture. Timed as the user runs it (the installed ``objm`` in a subprocess,
-wall clock, start-up included), plots off and on alternately, medians; the plots' time is the
-difference over the pictures written (``plot_problems=1``: a match picture and a heat map).
+wall clock, start-up included), plots off, on for 1 problem and on for 5 alternately, medians; a
+picture's time is the slope between the two plotted runs (a match picture and a heat map per
+problem), and the first picture's one-off cost (importing matplotlib) is printed beside it.
 
 Issue 17 §3, precision: ``matcher.precision=bf16`` runs the CLIP towers in bfloat16 (fast on CPUs with
 AVX-512 BF16 / AMX); float32 stays the default and the paper's presets pin it, unless the
@@ -81,8 +82,14 @@ def _objm(args: list[str], env: dict[str, str]) -> float:
     return elapsed
 
 
-def warm_runs(n_problems: int, repeats: int, renders: Path) -> list[Record]:
-    """A warm clip_semfeat run's wall time with plots off, and the plots' seconds a picture."""
+def warm_runs(n_problems: int, repeats: int, renders: Path, plotted: int = 5) -> list[Record]:
+    """A warm clip_semfeat run's wall time with plots off, and the plots' seconds a picture.
+
+    Three sides, alternating: ``plots=false``; ``plots=true plot_problems=1`` (a match picture and
+    a heat map); ``plots=true plot_problems=<plotted>``. Seconds a picture: the slope between the
+    two plotted sides (what each further picture costs); the one-off cost (importing matplotlib,
+    its fonts): what the first side costs beyond that slope.
+    """
     cache = Path(tempfile.mkdtemp(prefix="objm-bench-warm-"))
     if (renders / "sim").is_dir():  # the renders as they are; the embedding cache of its own
         (cache / "sim").symlink_to(renders / "sim", target_is_directory=True)
@@ -91,22 +98,30 @@ def warm_runs(n_problems: int, repeats: int, renders: Path) -> list[Record]:
     base = ["run", "matcher=clip_semfeat", "matcher.allow_random_weights=true", f"n_problems={n_problems}",
             "device=cpu"]
     fill = _objm([*base, "plots=false", f"hydra.run.dir={runs / 'fill'}"], env)  # embeds every crop once
-    times: dict[str, list[float]] = {"plots=false": [], "plots=true": []}
+    sides = {"off": ["plots=false"], "one": ["plots=true", "plot_problems=1"],
+             "many": ["plots=true", f"plot_problems={plotted}"]}
+    times: dict[str, list[float]] = {name: [] for name in sides}
     for r in range(max(1, repeats)):
-        for side in (list(times) if r % 2 == 0 else list(times)[::-1]):
-            times[side].append(_objm([*base, side, f"hydra.run.dir={runs / f'{side}-{r}'}"], env))
-    pictures = len(list((runs / "plots=true-0" / "plots").glob("*.png")))
-    off, on = median(times["plots=false"]), median(times["plots=true"])
-    per_picture = (on - off) / max(1, pictures)
-    print(f"warm objm run matcher=clip_semfeat n_problems={n_problems}: {off:.2f} s with plots=false, {on:.2f} s with "
-          f"plots=true ({pictures} pictures: {per_picture:.2f} s each); the cold run that filled the cache "
-          f"{fill:.1f} s")
+        for name in (list(sides) if r % 2 == 0 else list(sides)[::-1]):
+            times[name].append(_objm([*base, *sides[name], f"hydra.run.dir={runs / f'{name}-{r}'}"], env))
+    pictures = {name: len(list((runs / f"{name}-0" / "plots").glob("*.png"))) for name in sides}
+    off, one, many = (median(times[name]) for name in sides)
+    per_picture = (many - one) / max(1, pictures["many"] - pictures["one"])
+    one_off = one - off - per_picture * pictures["one"]
+    print(f"warm objm run matcher=clip_semfeat n_problems={n_problems}: {off:.2f} s with plots=false; plots=true: "
+          f"{one:.2f} s ({pictures['one']} pictures), {many:.2f} s ({pictures['many']} pictures): "
+          f"{per_picture:.3f} s a further picture, {one_off:.2f} s once (matplotlib's import); the cold run that "
+          f"filled the cache {fill:.1f} s")
     notes = f"installed objm in a subprocess, start-up included, median of {repeats}, ViT-B-32 random weights"
     return [Record(name=f"warm objm run matcher=clip_semfeat n_problems={n_problems}, plots=false", figure=off,
                    unit="s", goal=Goal(f"<= {WARM_GOAL} s", WARM_GOAL, "<="), notes=notes),
             Record(name="plots, seconds a picture", figure=per_picture, unit="s",
                    goal=Goal(f"<= {PLOT_GOAL} s a picture", PLOT_GOAL, "<="),
-                   notes=f"(plots=true - plots=false) / {pictures} pictures; {notes}")]
+                   notes=f"slope between {pictures['one']} and {pictures['many']} pictures (match pictures and "
+                         f"heat maps, random-weights label); {notes}"),
+            Record(name="plots, one-off cost of the first picture", figure=one_off, unit="s",
+                   notes=f"plots=true plot_problems=1 minus plots=false minus {pictures['one']} pictures at the "
+                         f"slope: importing matplotlib and its fonts; {notes}")]
 
 
 def run(quick: bool) -> list[Record]:

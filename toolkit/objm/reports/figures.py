@@ -36,9 +36,20 @@ def save_png(fig: Any, path: str | Path) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _place_mark(fig)
+    crop: Any = "tight"
+    if _marks(fig):
+        # The label sits just above the content, so the content is measured first: the layout
+        # (constrained layouts too) is solved once and kept, the crop measured on it with the
+        # label placed — what ``bbox_inches="tight"`` gives, without solving the layout twice more.
+        fig.set_dpi(_DPI)
+        fig.draw_without_rendering()
+        if fig.get_layout_engine() is not None:
+            fig.set_layout_engine("none")  # keep the solved layout
+        renderer = fig.canvas.get_renderer()
+        _place_mark(fig, renderer)
+        crop = fig.get_tightbbox(renderer).padded(0.1)  # inches
     with atomic_open(path, "wb", fsync=False) as fh:
-        fig.savefig(fh, format="png", dpi=_DPI, bbox_inches="tight", pad_inches=0.1)
+        fig.savefig(fh, format="png", dpi=_DPI, bbox_inches=crop, pad_inches=0.1)
     return path
 
 
@@ -65,16 +76,17 @@ def mark_random_weights(fig: Any) -> Any:
 _MARK_GID = "objm-random-weights"
 
 
-def _place_mark(fig: Any) -> None:
+def _marks(fig: Any) -> list[Any]:
+    """The figure's random-weights labels (:func:`mark_random_weights`)."""
+    return [t for t in fig.texts if t.get_gid() == _MARK_GID]
+
+
+def _place_mark(fig: Any, renderer: Any) -> None:
     """Put the random-weights label just above the figure's content (a figure's own top edge may be
-    far above it: the cropped PNG would keep the empty band between)."""
+    far above it: the cropped PNG would keep the empty band between); ``fig`` is laid out already."""
     from matplotlib.transforms import offset_copy
 
-    marks = [t for t in fig.texts if t.get_gid() == _MARK_GID]
-    if not marks:
-        return
-    fig.canvas.draw()  # lays the figure out (constrained layouts too) before it is measured
-    renderer = fig.canvas.get_renderer()
+    marks = _marks(fig)
     for t in marks:
         t.set_visible(False)
     box = fig.get_tightbbox(renderer)  # inches

@@ -174,7 +174,8 @@ def similarity_figure(similarity: np.ndarray, problem: Any, assignment: Sequence
         for i in range(n_t):
             for j in range(n_s):
                 ax.text(j, i, texts[i][j], ha="center", va="center", fontsize=size,
-                        color="black" if shown[i, j] > middle else "white")
+                        color="black" if shown[i, j] > middle else "white",
+                        in_layout=False)  # inside the axes: the layout and the crop need not measure them
     kinds = []
     for box in similarity_boxes(problem, assignment, per_target):
         ax.add_patch(_box_artist(box.kind, box.row, box.col))
