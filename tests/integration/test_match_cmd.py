@@ -4,6 +4,8 @@ output formats, the output folder, and one-line errors."""
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 from pathlib import Path
 
@@ -14,6 +16,8 @@ import pytest
 from conftest import REPO, read_jsonl
 from deploy_fixture import export_robot_demo, export_sim_pair, readme_robot_blocks
 from tiny_models import TINY_CLIP_OVERRIDES
+
+from objm.cli.match_cmd import _shown
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +166,14 @@ def test_formats_and_the_default_output_folder(cli, pair, tmp_path, monkeypatch)
     assert json.loads((run / "matches.json").read_text()) == record and "matches: " in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["outputs"]  # nothing written outside it
     code, out, _ = cli(*_match_args(pair), "matcher=colour_hist", "--format", "csv", "--out", str(tmp_path / "c"))
-    assert code == 0 and out.splitlines()[0] == "goal,current,score" and len(out.splitlines()) >= 5
+    assert code == 0, out
+    rows = list(csv.DictReader(io.StringIO(out)))  # one document: the pairs, then any unmatched object
+    assert list(rows[0]) == ["goal", "current", "score", "status"]
+    matched = [r for r in rows if r["status"] == "matched"]
+    assert [(r["goal"], r["current"], float(r["score"])) for r in matched] == \
+        [(_shown(p["goal"], p["goal_name"]), _shown(p["current"], p["current_name"]), round(p["score"], 4))
+         for p in record["pairs"]]
+    assert len(rows) - len(matched) == len(record["unmatched_goal"]) + len(record["unmatched_current"])
     code, out, _ = cli(*_match_args(pair), "matcher=colour_hist", "--format", "markdown", "--out", str(tmp_path / "d"))
     assert code == 0 and "**objm match: 4 pair(s) (colour_hist)**" in out and "| goal | current | score |" in out
 
@@ -242,3 +253,17 @@ def test_the_readme_robot_examples_print_what_the_readme_shows(cli, tmp_path, mo
     with contextlib.redirect_stdout(printed):
         exec(compile(blocks[index][1], "README.md", "exec"), {"__name__": "readme"})
     assert printed.getvalue() == blocks[index + 1][1]
+
+
+def test_no_labels_for_a_semantic_matcher_is_said_before_its_absent_weights(cli, tmp_path, monkeypatch):
+    monkeypatch.setenv("OBJM_OFFLINE", "1")  # the weights are not in the test cache: they would be the error
+    monkeypatch.setenv("OBJM_CACHE_DIR", str(tmp_path / "cache"))
+    code, _, err = cli("match", str(tmp_path / "goal.png"), str(tmp_path / "current.png"), "matcher=clip_semfeat",
+                       "--out", str(tmp_path / "m"))
+    assert code == 2
+    assert err.strip().splitlines()[-1].startswith(
+        "error: matcher 'clip_semfeat' compares objects through text labels and none were given — pass labels")
+    assert not (tmp_path / "m").exists()
+    code, _, err = cli("match", str(tmp_path / "goal.png"), str(tmp_path / "current.png"), "matcher=clip_semfeat",
+                       "--labels", "mug,bowl", "--out", str(tmp_path / "m"))
+    assert code == 2 and "weights" in err.strip().splitlines()[-1]  # with labels: the weights are what is missing

@@ -184,3 +184,47 @@ def test_a_key_value_table_prints_as_csv_with_a_header(capsys):
         emit_table(table)
     rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))
     assert rows == [["field", "value"], ["matcher", "ground_truth"], ["objects in place", "100.0% (2/2, within 3 cm)"]]
+
+
+def test_classify_as_csv_is_one_table_with_the_whole_set_and_chance_as_rows(capsys):
+    from objm.cli.classify_cmd import print_results
+    from objm.console import formatted
+
+    per_class = {"mug": {"n": 3, "top1": 2 / 3, "top5": 1.0}, "bowl": {"n": 1, "top1": 0.0, "top5": 1.0}}
+    results = {"dataset": "sim", "prompts": "ensemble", "run_dir": "/r", "weights": "pretrained",
+               "metrics": {"per_class": per_class, "n_crops": 4, "n_classes": 2, "top1": 0.5, "top5": 1.0,
+                           "correct_top1": 2, "correct_top5": 4, "random_top1": 0.5, "random_top5": 1.0}}
+    with formatted("csv"):
+        print_results(results)
+    captured = capsys.readouterr()
+    rows = list(csv.reader(io.StringIO(captured.out)))
+    assert rows == [["class", "crops", "top-1", "top-5"], ["mug", "3", "66.7%", "100.0%"],
+                    ["bowl", "1", "0.0%", "100.0%"], ["(all)", "4", "50.0%", "100.0%"],
+                    ["(random guess)", "", "50.0%", "100.0%"]]
+    assert "results: /r/results.json" in captured.err
+
+
+def test_a_sweep_of_open_world_jobs_shows_their_f1_and_no_match_rate_as_csv(capsys):
+    from types import SimpleNamespace
+
+    from objm.cli.run_cmd import print_sweep_summary
+    from objm.console import formatted
+
+    def job(num: int, metrics: dict) -> SimpleNamespace:
+        return SimpleNamespace(_return_value={"metrics": metrics, "run_dir": f"/sw/{num}"},
+                               overrides=[f"assigner.threshold={num / 2}"], hydra_cfg=None)
+
+    closed = {"accuracy": 0.75, "correct": 3, "valid": 4, "pairs_predicted": 4, "targets": 4}
+    opened = {"accuracy": 0.5, "correct": 2, "valid": 4, "unpartnered": 2, "left_unmatched": 1,
+              "no_match_rate": 0.5, "pairs_correct": 2, "pairs_predicted": 4, "precision": 0.5, "partnered": 4,
+              "recall": 0.5, "f1": 0.5, "targets": 6}
+    with formatted("csv"):
+        assert print_sweep_summary([[job(0, closed), job(1, opened)]]) == []
+    rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))
+    assert rows[0] == ["job", "overrides", "accuracy", "no-match", "precision", "recall", "F1", "directory"]
+    assert rows[1] == ["0", "assigner.threshold=0.0", "75.0%  (3/4)", "n/a", "n/a", "n/a", "n/a", "/sw/0"]
+    assert rows[2] == ["1", "assigner.threshold=0.5", "50.0%  (2/4)", "50.0%  (1/2)", "50.0%  (2/4)",
+                       "50.0%  (2/4)", "50.0%", "/sw/1"]
+    with formatted("csv"):  # balanced, fully matched jobs: the accuracy alone, as before
+        print_sweep_summary([[job(0, closed)]])
+    assert list(csv.reader(io.StringIO(capsys.readouterr().out)))[0] == ["job", "overrides", "accuracy", "directory"]

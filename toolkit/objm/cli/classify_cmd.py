@@ -40,7 +40,7 @@ def print_results(results: dict[str, Any]) -> None:
     """One classify run: per-class and overall top-1/top-5 beside random guessing, and where results.json is."""
     from rich.table import Table
 
-    from objm.console import emit_table, note
+    from objm.console import emit_table, output_format
 
     m = results["metrics"]
     per_class = Table(title=f"per class ({results['dataset']})", header_style="bold")
@@ -48,6 +48,12 @@ def print_results(results: dict[str, Any]) -> None:
         per_class.add_column(col, justify="left" if col == "class" else "right", overflow="fold")
     for label, row in m["per_class"].items():
         per_class.add_row(label, str(row["n"]), percent(row["top1"]), percent(row["top5"]))
+    if output_format() == "csv":  # one document that parses: the classes, then the whole set and chance
+        per_class.add_row("(all)", str(m["n_crops"]), percent(m["top1"]), percent(m["top5"]))
+        per_class.add_row("(random guess)", "", percent(m["random_top1"]), percent(m["random_top5"]))
+        emit_table(per_class)
+        _notes(results, m)
+        return
     emit_table(per_class)
     prompts = (results.get("choices") or {}).get("prompts") or results.get("prompts")
     title = f"objm classify: {m['n_crops']} crops, {m['n_classes']} classes"
@@ -61,6 +67,14 @@ def print_results(results: dict[str, Any]) -> None:
                   f"{percent(m['top5'])}  ({m['correct_top5']}/{m['n_crops']})")
     table.add_row("random guess", percent(m["random_top1"]), percent(m["random_top5"]), style="dim")
     emit_table(table)
+    _notes(results, m)
+
+
+def _notes(results: dict[str, Any], m: dict[str, Any]) -> None:
+    """The lines beside a classify run's table: unnamed classes, random weights, where results.json is."""
+    from objm.console import note
+
+    opened = results.get("open_vocabulary")
     if opened and m.get("unnamed_classes"):
         note(f"[yellow]note:[/] no candidate names {', '.join(m['unnamed_classes'])}: those crops count wrong",
              highlight=False, soft_wrap=True)

@@ -109,6 +109,9 @@ def _print(record: dict[str, Any], fmt: str) -> None:
         emit_json(record)
         return
     objects = record["objects"]
+    if fmt == "csv":  # one document that parses: a row per pair, then a row per unmatched object
+        emit_table(_csv_table(record))
+        return
     pairs = Table(title=f"objm match: {len(record['pairs'])} pair(s) ({record['matcher']})", header_style="bold")
     for col in ("goal", "current", "score"):
         pairs.add_column(col, overflow="fold", justify="right" if col == "score" else "left")
@@ -126,6 +129,25 @@ def _print(record: dict[str, Any], fmt: str) -> None:
             rest.add_row(side, escape(_shown(i, entry["name"])), why)
     if rest.row_count or fmt != "table":
         emit_table(rest)
+
+
+def _csv_table(record: dict[str, Any]) -> Any:
+    """Pairs and unmatched objects in one table: goal, current, score, status."""
+    from rich.table import Table
+    from rich.text import Text
+
+    objects = record["objects"]
+    table = Table("goal", "current", "score", "status")
+    for p in record["pairs"]:  # Text cells: a name is never read as markup
+        table.add_row(Text(_shown(p["goal"], p["goal_name"])), Text(_shown(p["current"], p["current_name"])),
+                      f"{p['score']:.4f}", "matched")
+    for side in ("goal", "current"):
+        for i in record[f"unmatched_{side}"]:
+            entry = objects[side][i]
+            shown = Text(_shown(i, entry["name"]))
+            why = f"skipped: {entry['area']} px < min_area" if entry["skipped"] else "no partner"
+            table.add_row(shown if side == "goal" else "", shown if side == "current" else "", "", why)
+    return table
 
 
 def register(app: typer.Typer) -> None:
@@ -185,7 +207,7 @@ def run_match(goal: Path, current: Path, overrides: list[str], *, goal_masks: Op
     from objm.config.compose import check_writable
     from objm.deploy.api import Matcher
 
-    matcher = Matcher.from_config(overrides, labels=labels)
+    matcher = Matcher.from_config(overrides, labels=labels, labels_required=True)
     target = Path(out if out is not None else matcher.output_dir).expanduser().absolute()
     existed = target.exists()
     where = check_writable(target)  # before any work, as objm run does

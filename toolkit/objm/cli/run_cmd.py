@@ -103,6 +103,21 @@ def print_results(results: dict[str, Any]) -> None:
 
 def print_sweep_summary(job_returns: Any) -> list[Any]:
     """A table over every job of a multirun, with each job's directory; returns the failures."""
-    failures, _ = print_sweep_table(job_returns, f"objm sweep: {_count(job_returns)} job(s)", ["accuracy"],
-                                    lambda results: [_fmt_acc(results["metrics"])])
+    flat = [jr for batch in (job_returns or []) for jr in (batch if isinstance(batch, list) else [batch])]
+    # Open-world jobs (distractors, missing objects, a threshold): their F1 and no-match rate beside the accuracy.
+    wide = any(isinstance(jr._return_value, dict) and _open_world(jr._return_value.get("metrics") or {})
+               for jr in flat)
+    columns = ["accuracy", *(("no-match", "precision", "recall", "F1") if wide else ())]
+    failures, _ = print_sweep_table(job_returns, f"objm sweep: {_count(job_returns)} job(s)", columns,
+                                    lambda results: _sweep_cells(results["metrics"], wide))
     return failures
+
+
+def _sweep_cells(metrics: dict[str, Any], wide: bool) -> list[str]:
+    """One finished job's cells in the sweep table: the accuracy, and the open-world figures where shown."""
+    cells = [_fmt_acc(metrics)]
+    if wide:
+        cells += [_fmt_rate(metrics, "no_match_rate", "left_unmatched", "unpartnered"),
+                  _fmt_rate(metrics, "precision", "pairs_correct", "pairs_predicted"),
+                  _fmt_rate(metrics, "recall", "pairs_correct", "partnered"), _fmt_rate(metrics, "f1")]
+    return cells

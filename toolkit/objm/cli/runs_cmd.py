@@ -17,8 +17,9 @@ HELP = """List past runs (run, classify, rearrange) under DIR, newest first.
 
 Each row: command, matcher, dataset/setting, status (finished, partial = killed or \
 running, damaged = unreadable results.json or config.yaml), the headline metric, \
-problems/crops/episodes, weights, wall time, date and directory. An unfinished run \
-is followed by the command line that resumes it.
+problems/crops/episodes, weights, wall time, date and directory. The wall time is \
+the invocation's that finished the run (a resumed run's earlier invocations are in its \
+run.log). An unfinished run is followed by the command line that resumes it.
 
 Example: objm runs outputs --command run --since 2d"""
 

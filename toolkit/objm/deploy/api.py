@@ -37,6 +37,23 @@ __all__ = ["Matcher", "MatchResult", "Pair", "compose_match_config", "match_over
 
 #: The config ``objm match`` composes (``objm run``'s) and its job name (``outputs/match/<date_time>``).
 CONFIG_NAME, JOB_NAME = "run", "match"
+def _check_labels_before_weights(node: Any, name: str, labels: Sequence[str] | None) -> None:
+    """A semantic matcher (a text side) given no labels and no open vocabulary: the one-line error
+    :meth:`Matcher.match` would give, said before its weights are looked up (a missing-weights
+    error would otherwise hide it, and fetching weights would not help)."""
+    from objm.registry import load_plugin
+
+    if labels or str(node.get("labels", "present")) in ("vocabulary", "auto"):
+        return
+    try:
+        plugin = load_plugin("matcher", name)
+    except Exception:  # an unknown matcher: building it says so, with its did-you-mean
+        return
+    if callable(getattr(plugin, "label_features", None)):  # the SemanticMatcher capability, read off the class
+        raise ConfigError(f"matcher {name!r} compares objects through text labels and none were given",
+                          hint=LABEL_FREE_HINT)
+
+
 LABEL_FREE_HINT = ("pass labels (objm match --labels mug,bowl, or a prompt file), use an open vocabulary "
                    "(matcher.labels=vocabulary), or use a visual matcher (matcher=clip_visual, colour_hist, resnet50_g …)")
 
@@ -118,7 +135,8 @@ class Matcher:
         self.calls = 0
 
     @classmethod
-    def from_config(cls, overrides: Sequence[str] | None = None, *, labels: Sequence[str] | None = None) -> "Matcher":
+    def from_config(cls, overrides: Sequence[str] | None = None, *, labels: Sequence[str] | None = None,
+                    labels_required: bool = False) -> "Matcher":
         """Build the matcher ``objm run`` would build from these overrides (the model loads now, once).
 
         Args:
@@ -126,6 +144,8 @@ class Matcher:
                 ``segmenter=depth_tabletop`` adds a segmenter.
             labels: the default label vocabulary; None: the prompt file's labels when ``prompts.path``
                 is set, else none (label-free).
+            labels_required: no call will bring labels of its own (``objm match``): a semantic matcher
+                without labels or an open vocabulary is an error now, before its weights are looked up.
 
         Raises:
             ConfigError: a bad override or option (one line); WeightsMissingError: absent weights.
@@ -151,6 +171,8 @@ class Matcher:
         resolved = {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
                     for k in ("matcher", "assigner", "prompts", "segmenter", "device", "fidelity")
                     if cfg.get(k) is not None}
+        if labels_required:
+            _check_labels_before_weights(cfg.matcher, names["matcher"], labels)
         self = cls(build_plugin("matcher", cfg.matcher), build_plugin("assigner", cfg.assigner), crops=crops,
                    labels=labels, segmenter=segmenter, names=names, config=resolved, overrides=overrides)
         self.output_dir = out_dir
