@@ -28,8 +28,8 @@ import numpy as np
 from objm.reports.figures import CORRECT, UNCOUNTED, WRONG, mark_random_weights, new_figure, save_png
 from objm.types import Crop
 
-__all__ = ["save_overview", "save_matches", "save_rollout", "GoalMark", "goal_marks", "rollout_captions",
-           "overlay_caption", "RANDOM_TAG"]
+__all__ = ["save_overview", "bin_outline", "save_matches", "save_rollout", "GoalMark", "goal_marks",
+           "rollout_captions", "overlay_caption", "RANDOM_TAG"]
 
 #: The tag on every video frame of a run with random weights.
 RANDOM_TAG = "RANDOM WEIGHTS"
@@ -106,9 +106,31 @@ def _draw_goal_marks(ax: Any, marks: Sequence[GoalMark], size: tuple[int, int]) 
                     zorder=5)
 
 
+def bin_outline(camera: Any, centre: Sequence[float], size: Sequence[float], top_z: float) -> list[tuple[float, float]]:
+    """The bin's rectangle on the table top projected into ``camera``'s image: its four corners
+    ``(u, v)`` in pixels, in order round the rectangle (empty where a corner is behind the camera)."""
+    (cx, cy), (sx, sy) = centre, size
+    corners = np.array([[cx - sx / 2, cy - sy / 2, top_z], [cx + sx / 2, cy - sy / 2, top_z],
+                        [cx + sx / 2, cy + sy / 2, top_z], [cx - sx / 2, cy + sy / 2, top_z]], dtype=float)
+    uv, z = camera.project(corners)
+    if not np.all(np.asarray(z) > 0):
+        return []
+    return [(float(u), float(v)) for u, v in np.asarray(uv, dtype=float)]
+
+
+def _draw_bin(ax: Any, outline: Sequence[tuple[float, float]]) -> None:
+    from matplotlib.patches import Polygon
+
+    ax.add_patch(Polygon(outline, closed=True, fill=False, linestyle="--", linewidth=1.4, edgecolor="#1f77b4",
+                         zorder=4))
+    u, v = min(p[0] for p in outline), min(p[1] for p in outline)
+    ax.annotate("bin", (u, v), textcoords="offset points", xytext=(3, -3), ha="left", va="top", fontsize=7,
+                color="#1f77b4", fontweight="bold", zorder=5)  # inside its top-left corner
+
+
 def save_overview(path: str | os.PathLike, goal: np.ndarray, initial: np.ndarray, final: np.ndarray,
                   title: str = "", *, marks: Sequence[GoalMark] | None = None, success_cm: float | None = None,
-                  random_weights: bool = False) -> Path:
+                  random_weights: bool = False, bin_uv: Sequence[tuple[float, float]] | None = None) -> Path:
     """Goal, initial and final overhead images side by side; the goals marked on the final one.
 
     Args:
@@ -120,6 +142,8 @@ def save_overview(path: str | os.PathLike, goal: np.ndarray, initial: np.ndarray
         marks: each object's goal and error on the final image (:func:`goal_marks`); None: no marks.
         success_cm: the success distance, named in the final panel's title.
         random_weights: the matcher used random weights: mark the picture so.
+        bin_uv: the bin distractors are cleared to (``task.clear_distractors``), as :func:`bin_outline`
+            projects it; drawn dashed on the initial and final panels. None: no bin.
 
     Returns:
         The path written.
@@ -130,6 +154,11 @@ def save_overview(path: str | os.PathLike, goal: np.ndarray, initial: np.ndarray
         ax.imshow(img)
         ax.set_title(name, fontsize=10)
         ax.axis("off")
+        if bin_uv and name != "goal":
+            h, w = np.asarray(img).shape[:2]
+            _draw_bin(ax, bin_uv)
+            ax.set_xlim(-0.5, w - 0.5)
+            ax.set_ylim(h - 0.5, -0.5)
     if marks:
         h, w = np.asarray(final).shape[:2]
         _draw_goal_marks(axes[2], marks, (w, h))

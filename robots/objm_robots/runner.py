@@ -33,7 +33,8 @@ from objm.runs.header import results_header, weights_identity
 from objm.runs.resume import seal as seal_record
 from objm.runs.rundir import RESULTS_SCHEMA_VERSION, RunDir
 from objm_robots.episode import STAGES, run_episode
-from objm_robots.pictures import goal_marks, rollout_captions, save_matches, save_overview, save_rollout
+from objm_robots.pictures import (bin_outline, goal_marks, rollout_captions, save_matches, save_overview,
+                                  save_rollout)
 from objm_robots.table3 import paper_row
 from objm_robots.tasks.open_world_metrics import (open_world_failures, open_world_note, summarise_open_world,
                                                   verify_open_world)
@@ -265,8 +266,11 @@ def _save_pictures(folder: Path, i: int, rec: dict[str, Any], art: Any, parts: _
         marks = None if art.goal_centres is None or art.final_centres is None else goal_marks(
             art.final.camera, art.goal_centres, art.final_centres, [o["label"] for o in objects],
             [o["error_cm"] for o in objects], [o["success"] for o in objects])
+        task = parts.task
+        bin_uv = bin_outline(art.final.camera, task.bin.centre, task.bin.size, task.table.top_z) \
+            if getattr(task, "clear_distractors", False) and art.final.camera is not None else None
         save_overview(folder / "overview.png", art.goal.rgb, art.initial.rgb, art.final.rgb, title, marks=marks,
-                      success_cm=parts.task.success_m * 100, random_weights=random)
+                      success_cm=task.success_m * 100, random_weights=random, bin_uv=bin_uv)
         save_matches(folder / "matches.png", art.target, art.source, art.assignment, art.correct,
                      random_weights=random)
     if knobs.record:

@@ -160,6 +160,38 @@ def test_goal_marks_are_projected_with_the_episode_camera():
     assert behind == []  # above the camera: not in the image
 
 
+def test_the_bin_is_projected_corner_by_corner_and_drawn_on_the_initial_and_final_panels(tmp_path):
+    import matplotlib.patches
+
+    from objm_robots.pictures import bin_outline, save_overview
+    from objm_robots.world.camera import Camera
+
+    camera = Camera(width=100, height=100, fov_y=90.0, eye=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0),
+                    up=(0.0, 1.0, 0.0), near=0.1, far=2.0)  # focal 50 px, principal point (50, 49)
+    outline = bin_outline(camera, (-0.2, 0.3), (0.2, 0.1), 0.0)
+    # x from -0.3 to -0.1 m → u = 50 + 50·x: 35 .. 45; y from 0.25 to 0.35 m → v = 49 − 50·y: 36.5 .. 31.5
+    assert outline == [(pytest.approx(35.0), pytest.approx(36.5)), (pytest.approx(45.0), pytest.approx(36.5)),
+                       (pytest.approx(45.0), pytest.approx(31.5)), (pytest.approx(35.0), pytest.approx(31.5))]
+    assert bin_outline(camera, (0.0, 0.0), (0.2, 0.2), 1.5) == []  # above the camera: not drawn
+
+    drawn: list = []
+    original = matplotlib.patches.Polygon.__init__
+
+    def spy(self, xy, *args, **kwargs):
+        drawn.append([tuple(p) for p in xy])
+        original(self, xy, *args, **kwargs)
+
+    img = np.zeros((100, 100, 3), np.uint8)
+    matplotlib.patches.Polygon.__init__ = spy
+    try:
+        path = save_overview(tmp_path / "o.png", img, img, img, "t", bin_uv=outline)
+        save_overview(tmp_path / "p.png", img, img, img, "t")
+    finally:
+        matplotlib.patches.Polygon.__init__ = original
+    assert path.is_file() and len(drawn) == 2  # initial and final, not the goal; none without a bin
+    np.testing.assert_allclose(np.array(drawn[0])[:4], [[35, 36.5], [45, 36.5], [45, 31.5], [35, 31.5]], atol=1e-6)
+
+
 # --- the rollout's captions ---------------------------------------------------------------------
 
 
