@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -290,3 +291,21 @@ def test_bad_tuning_options_fail_in_one_line_before_any_work(cli, toy_plugins, t
     code, _, err = cli("prompts", "tune", "dataset=toy", "n_problems=1", *tiny, *args, "--out", str(out))
     assert code != 0 and message in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_a_tuning_appends_its_log_beside_the_prompt_file(cli, toy_plugins, tiny_clip, tmp_path):
+    out = tmp_path / "tuned" / "toy.yaml"
+    code, stdout, err = cli("prompts", "tune", "dataset=toy", "n_problems=2", *TINY, "--out", str(out))
+    assert code == 0, err
+    log = (tmp_path / "tuned" / "toy.log").read_text().splitlines()
+    assert log[0].endswith(f"[objm.job][INFO] command: objm prompts tune dataset=toy n_problems=2 "
+                           f"{' '.join(TINY)} --out {out}")
+    assert any("embedding" in line for line in log)  # the stages' counts and times
+    assert re.search(r"\[objm\.job\]\[INFO\] finished in \d+\.\d s$", log[-1])
+    assert f"log: {tmp_path / 'tuned' / 'toy.log'}" in stdout
+    code, _, err = cli("prompts", "tune", "dataset=toy", "n_problems=2", *TINY, "--selection", "best",
+                       "--out", str(out))
+    assert code == 2
+    again = (tmp_path / "tuned" / "toy.log").read_text().splitlines()
+    assert again[:len(log)] == log  # appended, never rewritten
+    assert "[objm.job][ERROR] failed after" in again[-1] and "--selection" in again[-1]

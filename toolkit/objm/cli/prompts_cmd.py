@@ -18,7 +18,8 @@ _TUNE_HELP = (
     "classify crops=DIR; --crops DIR is an alias). "
     "Candidates: --candidates FILE (a prompt file, or a plain 'label: \\[descriptions]' mapping), "
     "the current prompt set (prompts=…), LVIS synonyms (dataset=lvis), --interactive. "
-    "Writes the prompt file (--out) for prompts=file prompts.path=FILE, and a JSON report beside it.\n\n"
+    "Writes the prompt file (--out) for prompts=file prompts.path=FILE, and beside it a JSON report and the "
+    "tuning's log (<out stem>.log, appended: the command, each stage's counts and time, warnings, how it ended).\n\n"
     "Example: objm prompts tune dataset=sim --candidates pkg://objm_datasets/sim_descriptions.yaml --shots 3 "
     "--keep 2 --out tuned.yaml"
 )
@@ -48,7 +49,7 @@ def tune(
     selection: str = typer.Option("auto", "--selection", help="auto (the better on the tuning crops), cosine "
                                   "or accuracy."),
     out: Path = typer.Option(Path("prompts_tuned.yaml"), "--out", help="The prompt file to write (the report "
-                             "goes to <out stem>.report.json)."),
+                             "goes to <out stem>.report.json, the log to <out stem>.log)."),
     cfg_part: Optional[str] = typer.Option(None, "--cfg", "-c", help="Print the composed config and stop: job, "
                                            "hydra or all (as Hydra's --cfg).", show_default=False),
     package: Optional[str] = typer.Option(None, "--package", "-p", help="With --cfg: only this node."),
@@ -67,14 +68,33 @@ def tune(
     if cfg_part is not None:
         print_config("prompts_tune", overrides, part=cfg_part, package=package, resolve=resolve)
         return
-    from objm.runs.runlog import console_logging
+    import logging
+    import sys
+    import time
+
+    from objm.runs.runlog import FILE_ONLY, command_line, console_logging, file_logging, log_job_end
 
     cfg = compose("prompts_tune", overrides)
     ask = _ask if interactive else None
-    with console_logging():  # warnings as `objm run` prints them (no Hydra job here)
-        result, paths = run_tuning(cfg, shots=shots, keep=keep, candidate_files=list(candidates or []),
-                                   use_current=current, use_lvis=lvis, ask=ask, crops_dir=None,
-                                   templates=list(template or []) or None, selection=selection, out=out)
+    # No run directory: the tuning's log (run.log's content) goes beside the prompt file, appended.
+    log_path = Path(out).expanduser().with_suffix(".log")
+    typed = sys.argv[3:] if sys.argv[1:3] == ["prompts", "tune"] else [*overrides, "--out", str(out)]
+    started = time.perf_counter()
+    from contextlib import nullcontext
+
+    logged = nullcontext() if Path(out).expanduser().is_dir() else file_logging(log_path)  # --out DIR: an error
+    with logged, console_logging():  # warnings as `objm run` prints them (no Hydra job here)
+        log = logging.getLogger("objm.job")
+        log.info("command: %s", command_line("prompts tune", typed), extra=FILE_ONLY)
+        try:
+            result, paths = run_tuning(cfg, shots=shots, keep=keep, candidate_files=list(candidates or []),
+                                       use_current=current, use_lvis=lvis, ask=ask, crops_dir=None,
+                                       templates=list(template or []) or None, selection=selection, out=out)
+        except BaseException as exc:
+            log_job_end(time.perf_counter() - started, exc)
+            raise
+        log_job_end(time.perf_counter() - started)
+    paths["log"] = log_path
     print_tuning(result.report, paths)
 
 
@@ -150,5 +170,6 @@ def print_tuning(report: dict[str, Any], paths: dict[str, Path]) -> None:
     for warning in report.get("warnings", []):
         out.print(f"[yellow]warning:[/] {warning}", highlight=False, soft_wrap=True)
     out.print(f"prompt file: {paths['prompts']}", highlight=False, soft_wrap=True)
-    out.print(f"report: {paths['report']}", highlight=False, soft_wrap=True)
+    out.print(f"report: {paths['report']}" + (f", log: {paths['log']}" if paths.get("log") else ""),
+              highlight=False, soft_wrap=True)
     out.print(f"use it: objm run prompts=file prompts.path={paths['prompts']}", highlight=False, soft_wrap=True)

@@ -25,7 +25,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["RUN_LOG", "resume_hint", "console_logging", "FILE_ONLY", "ConsoleFilter", "FileFilter", "PlainConsoleHandler", "console_handler",
+__all__ = ["RUN_LOG", "resume_hint", "console_logging", "file_logging", "FILE_FORMAT", "FILE_ONLY", "ConsoleFilter", "FileFilter", "PlainConsoleHandler", "console_handler",
            "release_job_logging", "command_line", "log_job", "log_job_end"]
 
 #: The log file of every run directory.
@@ -110,6 +110,39 @@ def console_logging() -> Iterator[None]:
         root.setLevel(level)
         for name, was in quiet.items():
             logging.getLogger(name).setLevel(was)
+
+
+#: The line format of ``run.log`` (``conf/hydra/job_logging/objm.yaml``'s ``plain`` formatter).
+FILE_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] %(message)s"
+
+
+class _FolderMakingFileHandler(logging.FileHandler):
+    """A :class:`logging.FileHandler` that opens its file (making its folder) at the first record."""
+
+    def _open(self) -> Any:
+        os.makedirs(os.path.dirname(self.baseFilename) or ".", exist_ok=True)
+        return super()._open()
+
+
+@contextmanager
+def file_logging(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Append what ``run.log`` would hold (:class:`FileFilter`'s records, :data:`FILE_FORMAT`) to
+    ``path`` inside the block: the log of a command that has no run directory (``objm prompts
+    tune`` writes ``<out stem>.log`` beside its prompt file). The file is opened at the first record."""
+    root = logging.getLogger()
+    handler = _FolderMakingFileHandler(os.fspath(path), encoding="utf-8", delay=True)
+    handler.setFormatter(logging.Formatter(FILE_FORMAT))
+    handler.addFilter(FileFilter())
+    level = root.level
+    root.addHandler(handler)
+    if root.level == logging.NOTSET or root.level > logging.INFO:
+        root.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        handler.close()
+        root.setLevel(level)
 
 
 def release_job_logging() -> None:
