@@ -34,6 +34,8 @@ import numpy as np
 from _common import Goal, Record, crop_pool, machine, print_records, problems_from_pool, timed, use_temporary_cache
 
 GOAL_SPEEDUP = 5.0
+#: The scale the goal is set for (``--full``, and this script's default).
+FULL_PROBLEMS = 2000
 
 
 def parser() -> argparse.ArgumentParser:
@@ -128,10 +130,16 @@ def measure(args: argparse.Namespace) -> list[Record]:
     same = acc["straightforward"][1] == acc["objm, cold cache"][1] == acc["objm, rerun"][1]
     print(f"identical assignments: {same}")
     print(f"RATIO straightforward/objm time = {seconds['straightforward'] / seconds['objm, cold cache']:.1f}x cold, "
-          f"{seconds['straightforward'] / seconds['objm, rerun']:.1f}x rerun (goal >= 5x at equal accuracy)")
+          f"{seconds['straightforward'] / seconds['objm, rerun']:.1f}x rerun (goal >= 5x at equal accuracy, "
+          f"at {FULL_PROBLEMS:,} problems)")
+    drawn = 2 * args.n_way * args.problems
     notes = (f"{args.problems:,} {args.n_way}-way CLIP-SemFeat-N problems, {args.model} random weights, {ext.device}, "
-             f"{unique:,} unique crops; identical assignments: {same}; one run each")
+             f"{unique:,} unique crops of {drawn:,} drawn; identical assignments: {same}; one run each")
     goal = Goal(f"straightforward / objm >= {GOAL_SPEEDUP:g}x", GOAL_SPEEDUP, ">=", "ratio")
+    if args.problems < FULL_PROBLEMS:  # too few problems for crops to recur: the goal is the full scale's
+        goal = None
+        notes += (f"; the {GOAL_SPEEDUP:g}x goal is for {FULL_PROBLEMS:,} problems — here a crop is drawn "
+                  f"{drawn / max(unique, 1):.2f} times on average (all that reuse can save; batching adds the rest)")
     return [Record(name, seconds[name], "s", goal, ratio=seconds["straightforward"] / seconds[name],
                    ratio_of="straightforward / objm time", notes=notes) for name in ("objm, cold cache", "objm, rerun")]
 

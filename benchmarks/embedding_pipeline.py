@@ -203,6 +203,12 @@ def measure(args: argparse.Namespace) -> list[Record]:
     print(f"# {machine()}")
     print(f"# same model on both sides: cosine objm vs bare >= {cosine:.6f}; preprocessing alone "
           f"{pre_ms:.1f} ms a crop (in line, one thread)")
+    labels = sorted({c.label for c in all_crops if c.label})
+    use_temporary_cache("pipeline-text")
+    t = time.perf_counter()
+    ClipSemFeatMatcher.from_extractor(ours, cache=False).label_features(labels)  # what each cold side computes once
+    text_s = time.perf_counter() - t
+    print(f"# of the objm sides' time: the label set's text features, once a run: {text_s:.2f} s ({len(labels)} labels)")
     records: list[Record] = []
     bare_rates: dict[int, float] = {}
     for bs in sizes:
@@ -226,10 +232,12 @@ def measure(args: argparse.Namespace) -> list[Record]:
                   f"{ratio:5.3f}")
             goal = Goal(f"objm / bare forward >= {GOAL}", GOAL, ">=", "ratio") if name == "objm matcher, cold cache" \
                 else None
+            text = "" if name.startswith("bare") else \
+                f"; of which {text_s:.2f} s ({text_s / tm:.1%}) the {len(labels)} labels' text features, once a run"
             records.append(Record(name=f"{name}, batch {bs}", figure=rate, unit="crops/s", goal=goal,
                                   ratio=None if name.startswith("bare") else ratio,
                                   ratio_of="" if name.startswith("bare") else "objm / bare open_clip forward",
-                                  notes=notes))
+                                  notes=notes + text))
         print(f"RATIO batch {bs}: objm cold / bare forward = {base / median(times['objm matcher, cold cache']):.3f} "
               f"(goal >= {GOAL})")
     if args.run_problems > 0:
