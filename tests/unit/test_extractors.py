@@ -250,3 +250,22 @@ def test_devices_and_precision():
     else:
         with pytest.raises(ConfigError, match="no CUDA GPU"):
             resolve_device("cuda")
+
+
+def test_the_clip_extractor_checks_a_shipped_name_without_importing_open_clip():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from objm_plugins.extractors.clip import ClipExtractor\n"
+            "ClipExtractor(model='ViT-B-32', pretrained='openai', allow_random_weights=True, device='cpu')\n"
+            "print('after a shipped name:', 'open_clip' in sys.modules)\n"
+            "try:\n"
+            "    ClipExtractor(model='ViT-B-33', pretrained=None, allow_random_weights=True, device='cpu')\n"
+            "except Exception as exc:\n"
+            "    print('unknown:', str(exc).splitlines()[0])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "after a shipped name: False"  # validated from open_clip's shipped model_configs
+    assert lines[1].startswith("unknown:") and "ViT-B-32" in lines[1]  # an unknown one: asked of open_clip, with suggestions
