@@ -71,7 +71,10 @@ def test_rows_status_metric_and_newest_first(cli, outputs):
     assert colour["metric"] == "accuracy" and colour["value"] == runs["colour"]["metrics"]["accuracy"]
     assert colour["count"] == 4 and colour["unit"] == "problems"
     assert colour["weights"] == runs["colour"]["weights"] == "none"
-    assert colour["wall_s"] == runs["colour"]["timings_s"]["total"]
+    (ended,) = [line for line in (root / "2026-01-01" / "colour" / "run.log").read_text().splitlines()
+                if "[objm.job][INFO] finished in" in line]
+    assert colour["wall_s"] == float(ended.split("finished in ")[1].split(" s")[0]) and colour["invocations"] == 1
+    assert abs(colour["wall_s"] - runs["colour"]["timings_s"]["total"]) < 5  # the job's own clock, plus start-up
     assert colour["dataset"] == "toy" and colour["resume"] is None
     assert oracle["value"] == runs["oracle"]["metrics"]["accuracy"] == 1.0 and oracle["count"] == 5
 

@@ -252,6 +252,7 @@ def test_devices_and_precision():
             resolve_device("cuda")
 
 
+@pytest.mark.slow
 def test_the_clip_extractor_checks_a_shipped_name_without_importing_open_clip():
     import subprocess
     import sys

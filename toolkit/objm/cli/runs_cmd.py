@@ -17,9 +17,9 @@ HELP = """List past runs (run, classify, rearrange) under DIR, newest first.
 
 Each row: command, matcher, dataset/setting, status (finished, partial = killed or \
 running, damaged = unreadable results.json or config.yaml), the headline metric, \
-problems/crops/episodes, weights, wall time, date and directory. The wall time is \
-the invocation's that finished the run (a resumed run's earlier invocations are in its \
-run.log). An unfinished run is followed by the command line that resumes it.
+problems/crops/episodes, weights, wall time (summed over every invocation its run.log \
+says ended, a resumed run's too: "12m05s (3 runs)"), date and directory. An unfinished run \
+is followed by the command line that resumes it.
 
 Example: objm runs outputs --command run --since 2d"""
 
@@ -110,6 +110,7 @@ def runs_table(found: list[RunInfo]) -> Table:
         where = "/".join(x for x in (r.dataset, r.setting) if x) or "?"
         count = "n/a" if r.count is None else f"{r.count} {r.unit or ''}".strip()
         cells = [r.command or "?", r.matcher or "?", where, r.status, _metric(r), count, r.weights or "n/a",
-                 _wall(r.wall_s), r.when().strftime("%Y-%m-%d %H:%M"), r.directory]
+                 _wall(r.wall_s) + (f" ({r.invocations} runs)" if (r.invocations or 0) > 1 else ""),
+                 r.when().strftime("%Y-%m-%d %H:%M"), r.directory]
         table.add_row(*(Text(c, style=colour if c is r.status else "") for c in cells))
     return table

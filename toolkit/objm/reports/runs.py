@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from objm.reports.resume_hint import HEADLINE, OVERRIDES, hydra_command, resume_command
+from objm.runs.runlog import RUN_LOG
 
 __all__ = ["RunInfo", "LOGS", "HEADLINE", "find_run_dirs", "read_run", "list_runs", "parse_since", "filter_runs",
            "resume_command"]
@@ -50,7 +51,10 @@ class RunInfo:
         metric: the headline metric's name (:data:`HEADLINE`), value: its value from ``results.json``.
         count, unit: problems / crops / episodes (``results.json``, else the log's lines).
         weights: ``random``, ``pretrained`` or ``none`` as ``results.json`` records it, else None.
-        wall_s: the run's wall time in seconds (``timings_s``), else None.
+        wall_s: the run's wall time in seconds: summed over every invocation that ``run.log`` says
+            ended (a resumed run's too), else ``results.json``'s ``timings_s``, else None.
+        invocations: how many invocations ``run.log`` says ended (finished, failed or
+            interrupted); None where it has no such line.
         date: ``results.json``'s ``created``, else the newest file's time (ISO 8601).
         reason: why a run is damaged (or what is missing), else None.
         resume: the shell command that resumes an unfinished run, else None.
@@ -71,6 +75,7 @@ class RunInfo:
     date: str
     reason: str | None = None
     resume: str | None = None
+    invocations: int | None = None
 
     def when(self) -> datetime:
         """:attr:`date` as an aware datetime."""
@@ -222,6 +227,9 @@ def read_run(path: Path) -> RunInfo:
         count = _count_lines(path / logs[0])
     timings = results.get("timings_s") if isinstance(results.get("timings_s"), dict) else {}
     wall = _number(timings.get("wall")) or _number(timings.get("total"))
+    logged, invocations = logged_wall(path / RUN_LOG)
+    if invocations:
+        wall = logged
     weights = results.get("weights") if isinstance(results.get("weights"), str) else None
     resume = None
     if status != "finished":
@@ -230,7 +238,30 @@ def read_run(path: Path) -> RunInfo:
             reason = "; ".join(filter(None, [reason, why]))
     return RunInfo(directory=str(path), command=command, matcher=matcher, dataset=dataset, setting=setting,
                    status=status, metric=metric, value=value, count=count, unit=unit, weights=weights,
-                   wall_s=wall, date=_created(raw, path).isoformat(timespec="seconds"), reason=reason, resume=resume)
+                   wall_s=wall, date=_created(raw, path).isoformat(timespec="seconds"), reason=reason, resume=resume,
+                   invocations=invocations or None)
+
+
+#: ``run.log``'s last line of an invocation (:func:`objm.runs.runlog.log_job_end`).
+_ENDED = re.compile(r"\]\[objm\.job\]\[(?:INFO|ERROR)\] (?:finished in|failed after|interrupted after) "
+                    r"([0-9]+(?:\.[0-9]+)?) s\b")
+
+
+def logged_wall(log: Path) -> tuple[float, int]:
+    """``(seconds, invocations)``: the wall time of every invocation ``log`` says ended, summed.
+
+    A run killed outright (no last line) is not counted; an unreadable log counts nothing.
+    """
+    total, n = 0.0, 0
+    try:
+        with log.open(encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                m = _ENDED.search(line)
+                if m:
+                    total, n = total + float(m.group(1)), n + 1
+    except OSError:
+        return 0.0, 0
+    return total, n
 
 
 def list_runs(paths: Iterable[str | os.PathLike]) -> list[RunInfo]:
