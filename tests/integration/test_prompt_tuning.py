@@ -309,3 +309,7 @@ def test_a_tuning_appends_its_log_beside_the_prompt_file(cli, toy_plugins, tiny_
     again = (tmp_path / "tuned" / "toy.log").read_text().splitlines()
     assert again[:len(log)] == log  # appended, never rewritten
     assert "[objm.job][ERROR] failed after" in again[-1] and "--selection" in again[-1]
+    fresh = tmp_path / "fresh" / "toy.yaml"  # a tuning that fails before writing anything leaves nothing
+    code, _, err = cli("prompts", "tune", "dataset=toy", "n_problems=2", *TINY, "--selection", "best",
+                       "--out", str(fresh))
+    assert code == 2 and not (tmp_path / "fresh").exists()

@@ -71,6 +71,7 @@ def tune(
     import logging
     import sys
     import time
+    from contextlib import nullcontext
 
     from objm.runs.runlog import FILE_ONLY, command_line, console_logging, file_logging, log_job_end
 
@@ -80,9 +81,9 @@ def tune(
     log_path = Path(out).expanduser().with_suffix(".log")
     typed = sys.argv[3:] if sys.argv[1:3] == ["prompts", "tune"] else [*overrides, "--out", str(out)]
     started = time.perf_counter()
-    from contextlib import nullcontext
-
-    logged = nullcontext() if Path(out).expanduser().is_dir() else file_logging(log_path)  # --out DIR: an error
+    target = Path(out).expanduser()
+    # Kept where the prompt file exists (written now, or by an earlier tuning this log belongs to).
+    logged = nullcontext() if target.is_dir() else file_logging(log_path, keep=target.is_file)  # --out DIR: an error
     with logged, console_logging():  # warnings as `objm run` prints them (no Hydra job here)
         log = logging.getLogger("objm.job")
         log.info("command: %s", command_line("prompts tune", typed), extra=FILE_ONLY)

@@ -21,7 +21,7 @@ import logging
 import os
 import shlex
 import sys
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -116,21 +116,29 @@ def console_logging() -> Iterator[None]:
 FILE_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] %(message)s"
 
 
-class _FolderMakingFileHandler(logging.FileHandler):
-    """A :class:`logging.FileHandler` that opens its file (making its folder) at the first record."""
+class _LinesHandler(logging.Handler):
+    """Keeps each record as the formatted line ``run.log`` would hold."""
 
-    def _open(self) -> Any:
-        os.makedirs(os.path.dirname(self.baseFilename) or ".", exist_ok=True)
-        return super()._open()
+    def __init__(self) -> None:
+        super().__init__()
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.lines.append(self.format(record))
+        except Exception:  # noqa: BLE001 - logging's rule: a record that cannot be formatted is skipped
+            self.handleError(record)
 
 
 @contextmanager
-def file_logging(path: str | os.PathLike[str]) -> Iterator[None]:
+def file_logging(path: str | os.PathLike[str], keep: Callable[[], bool] = lambda: True) -> Iterator[None]:
     """Append what ``run.log`` would hold (:class:`FileFilter`'s records, :data:`FILE_FORMAT`) to
-    ``path`` inside the block: the log of a command that has no run directory (``objm prompts
-    tune`` writes ``<out stem>.log`` beside its prompt file). The file is opened at the first record."""
+    ``path`` when the block ends, if ``keep()`` says so: the log of a command that has no run
+    directory (``objm prompts tune`` writes ``<out stem>.log`` beside its prompt file, and only
+    where that file exists: a tuning that fails before writing anything leaves nothing behind).
+    A log that cannot be written is reported once as a warning; the command's outcome stands."""
     root = logging.getLogger()
-    handler = _FolderMakingFileHandler(os.fspath(path), encoding="utf-8", delay=True)
+    handler = _LinesHandler()
     handler.setFormatter(logging.Formatter(FILE_FORMAT))
     handler.addFilter(FileFilter())
     level = root.level
@@ -141,8 +149,15 @@ def file_logging(path: str | os.PathLike[str]) -> Iterator[None]:
         yield
     finally:
         root.removeHandler(handler)
-        handler.close()
         root.setLevel(level)
+        if handler.lines and keep():
+            target = os.fspath(path)
+            try:
+                os.makedirs(os.path.dirname(target) or ".", exist_ok=True)
+                with open(target, "a", encoding="utf-8") as fh:
+                    fh.write("\n".join(handler.lines) + "\n")
+            except OSError as exc:
+                logging.getLogger("objm.job").warning("could not write the log %s: %s", target, exc.strerror or exc)
 
 
 def release_job_logging() -> None:
