@@ -270,3 +270,31 @@ def test_the_clip_extractor_checks_a_shipped_name_without_importing_open_clip():
     lines = out.stdout.splitlines()
     assert lines[0] == "after a shipped name: False"  # validated from open_clip's shipped model_configs
     assert lines[1].startswith("unknown:") and "ViT-B-32" in lines[1]  # an unknown one: asked of open_clip, with suggestions
+
+
+def test_text_features_are_computed_up_to_the_last_end_of_text_token_with_the_same_values(tiny_clip):
+    import open_clip
+    import torch
+
+    from objm_plugins.extractors.clip import encode_text_trimmed
+
+    model = open_clip.create_model(TINY_CLIP, None).eval()
+    tok = open_clip.get_tokenizer(TINY_CLIP)
+    tokens = tok(["a mug", "A picture of a rubber duck, a yellow toy", "{}", ""])
+    lengths: list[int] = []
+    hook = model.transformer.register_forward_pre_hook(lambda _m, args, kwargs: lengths.append(args[0].shape[1]),
+                                                       with_kwargs=True)
+    with torch.inference_mode():
+        full = model.encode_text(tokens)
+        trimmed = encode_text_trimmed(model, tokens)
+    hook.remove()
+    last_eot = int(tokens.argmax(dim=-1).max()) + 1  # "A picture of a rubber duck, a yellow toy": 12 tokens
+    assert lengths == [tokens.shape[1], last_eot] and last_eot < tokens.shape[1]
+    torch.testing.assert_close(trimmed, full, rtol=0, atol=1e-6)
+    model.text_pool_type = "last"  # a tower pooled elsewhere: open_clip's own path, every position computed
+    lengths.clear()
+    model.transformer.register_forward_pre_hook(lambda _m, args, kwargs: lengths.append(args[0].shape[1]),
+                                                with_kwargs=True)
+    with torch.inference_mode():
+        torch.testing.assert_close(encode_text_trimmed(model, tokens), model.encode_text(tokens), rtol=0, atol=0)
+    assert lengths == [tokens.shape[1]] * 2

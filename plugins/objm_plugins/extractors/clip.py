@@ -70,6 +70,38 @@ def check_architecture(model: str, pretrained: str | None) -> None:
         open_clip_spec(model, pretrained)  # raises the ConfigError with suggestions
 
 
+def encode_text_trimmed(model: Any, tokens: Any) -> Any:
+    """open_clip's ``model.encode_text(tokens)``, run only up to the batch's last end-of-text token.
+
+    A prompt is a few tokens padded to the context length (77): in a causal text tower pooled at
+    its end-of-text token (openai-style CLIP: ``text_pool_type="argmax"``, a causal
+    ``attn_mask``), no token attends to the padding after it, so the positions past the batch's
+    last end-of-text token change nothing that is pooled and are not computed — the same
+    features (bit-identical here: ``tests/unit/test_extractors.py``) at a fraction of the cost.
+    Any other tower (another pooling, no or a non-causal mask, a custom text model) runs
+    open_clip's own ``encode_text``.
+    """
+    import open_clip
+    import torch
+
+    mask = getattr(model, "attn_mask", None)
+    plain = type(model)._encode_text is getattr(open_clip.model.CLIP, "_encode_text", None)
+    if (not plain or getattr(model, "text_pool_type", None) != "argmax" or not isinstance(mask, torch.Tensor)
+            or mask.dim() != 2 or tokens.dim() != 2 or tokens.shape[1] != mask.shape[0]
+            or not torch.equal(torch.isinf(mask), torch.ones_like(mask, dtype=torch.bool).triu(1))):
+        return model.encode_text(tokens)
+    n = int(tokens.argmax(dim=-1).max()) + 1  # up to and including the last end-of-text token
+    tokens = tokens[:, :n]
+    cast = model.transformer.get_cast_dtype()
+    x = model.token_embedding(tokens).to(cast) + model.positional_embedding[:n].to(cast)
+    x = model.ln_final(model.transformer(x, attn_mask=mask[:n, :n]))
+    x = x[torch.arange(x.shape[0], device=x.device), tokens.argmax(dim=-1)]  # open_clip's "argmax" pooling
+    projection = model.text_projection
+    if projection is None:
+        return x
+    return projection(x) if isinstance(projection, torch.nn.Linear) else x @ projection
+
+
 def _tag_cfg(model: str, pretrained: str | None) -> dict[str, Any]:
     import open_clip
 
@@ -219,7 +251,7 @@ class ClipExtractor(TorchExtractor):
         with torch.inference_mode():
             for start in range(0, len(texts), self.batch_size):
                 tokens = self._tokenizer(list(texts[start:start + self.batch_size])).to(self.device)
-                feats = model.encode_text(tokens).float()
+                feats = encode_text_trimmed(model, tokens).float()
                 out.append(torch.nn.functional.normalize(feats, dim=-1).cpu())
         self.texts_encoded += len(texts)
         return torch.cat(out).numpy()
