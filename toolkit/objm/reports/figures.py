@@ -46,8 +46,7 @@ def save_png(fig: Any, path: str | Path) -> Path:
         if fig.get_layout_engine() is not None:
             fig.set_layout_engine("none")  # keep the solved layout
         renderer = fig.canvas.get_renderer()
-        _place_mark(fig, renderer)
-        crop = fig.get_tightbbox(renderer).padded(0.1)  # inches
+        crop = _place_mark(fig, renderer).padded(0.1)  # inches
     with atomic_open(path, "wb", fsync=False) as fh:
         fig.savefig(fh, format="png", dpi=_DPI, bbox_inches=crop, pad_inches=0.1)
     return path
@@ -81,10 +80,15 @@ def _marks(fig: Any) -> list[Any]:
     return [t for t in fig.texts if t.get_gid() == _MARK_GID]
 
 
-def _place_mark(fig: Any, renderer: Any) -> None:
+def _place_mark(fig: Any, renderer: Any) -> Any:
     """Put the random-weights label just above the figure's content (a figure's own top edge may be
-    far above it: the cropped PNG would keep the empty band between); ``fig`` is laid out already."""
-    from matplotlib.transforms import offset_copy
+    far above it: the cropped PNG would keep the empty band between); ``fig`` is laid out already.
+
+    Returns:
+        The box (inches) of the content and the labels together: what ``get_tightbbox`` gives
+        with the labels placed, without measuring the content again.
+    """
+    from matplotlib.transforms import Bbox, offset_copy
 
     marks = _marks(fig)
     for t in marks:
@@ -96,3 +100,5 @@ def _place_mark(fig: Any, renderer: Any) -> None:
         # In figure fractions: the cropped save shifts those with the rest (inches would not move).
         t.set_transform(offset_copy(fig.transFigure, fig=fig, y=6, units="points"))
         t.set_position((box.x1 / width, box.y1 / height))
+    inches = fig.dpi_scale_trans.inverted()
+    return Bbox.union([box, *(t.get_tightbbox(renderer).transformed(inches) for t in marks)])
