@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from objm.io.atomic import atomic_open
-from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
+from objm.paths import CacheFolder
 from objm.types import Crop
 
 __all__ = ["ProblemCache", "CachedProblem", "RenderStamp", "source_digest", "library_versions"]
@@ -135,7 +135,7 @@ def _crop_rows(crops: list[Crop]) -> list[list]:
     return rows
 
 
-class ProblemCache:
+class ProblemCache(CacheFolder):
     """A folder of ``<generation>/<hash[:2]>/<hash>.problem`` files (see the module docstring), atomic, checksummed.
 
     Args:
@@ -143,22 +143,8 @@ class ProblemCache:
             A folder that cannot be written means no cache (:attr:`root` is ``None``).
     """
 
-    def __init__(self, root: str | os.PathLike | None = None) -> None:
-        self._root = Path(root) if root is not None else None
-        self._resolved = root is not None
-        if root is None:
-            check_cache_root()
-        self._writable = True
-        self._warned = False
-        self.damaged = 0  # entries that failed their check (built again)
-
-    @property
-    def root(self) -> Path | None:
-        """The cache folder, or ``None`` when it cannot be written (no cache)."""
-        if not self._resolved:
-            self._resolved = True
-            self._root = writable_cache_dir("sim", "problems")
-        return self._root
+    parts = ("sim", "problems")
+    entry, again, again_silently = "problem cache entry", "building the problem again", "rebuilt silently"
 
     def path(self, key: str) -> Path | None:
         """The file of ``key`` (``"<generation>/<hash>"``; ``None`` without a cache)."""
@@ -228,14 +214,6 @@ class ProblemCache:
         return CachedProblem(id=header["id"], match_by=header["match_by"], meta=header["meta"],
                              source=crops[:n_source], target=crops[n_source:], renders=renders)
 
-    def _damaged(self, path: str | Path, why: str) -> None:
-        self.damaged += 1
-        (log.debug if self._warned else log.warning)(
-            "problem cache entry %s is damaged (%s): building the problem again%s", path, why,
-            "" if self._warned else " (further damaged entries of this cache are rebuilt silently)")
-        self._warned = True
-        return None
-
     # ------------------------------------------------------------------ writing
     def save(self, key: str, problem_id: str, match_by: str, meta: dict, source: list[Crop], target: list[Crop],
              renders: list[RenderStamp]) -> Path | None:
@@ -268,7 +246,6 @@ class ProblemCache:
                 fh.write(blob)
                 fh.write(digest.hexdigest().encode("ascii"))
         except OSError as exc:
-            self._writable = False
-            cache_write_failed(path, exc)
+            self._write_failed(path, exc)
             return None
         return path

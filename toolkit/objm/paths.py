@@ -16,7 +16,8 @@ from pathlib import Path
 
 from objm.errors import ConfigError, OutputError
 
-__all__ = ["cache_root", "check_cache_root", "cache_dir", "writable_cache_dir", "cache_write_failed", "config_dir"]
+__all__ = ["cache_root", "check_cache_root", "cache_dir", "writable_cache_dir", "cache_write_failed", "CacheFolder",
+           "config_dir"]
 
 log = logging.getLogger("objm.cache")
 
@@ -126,6 +127,56 @@ def cache_write_failed(path: str | os.PathLike, exc: OSError) -> None:
     _warn_once(f"cannot write the cache entry {path}: {exc.strerror or exc}; the entry is skipped "
                "(the run goes on, and entries missing from the cache are computed again next time)",
                key=str(cache_root()) + "|write")
+
+
+class CacheFolder:
+    """What an on-disk cache of checksummed, rebuildable entries shares (the sim render cache,
+    the sim problem cache): its folder, resolved on first use; no cache where it cannot be
+    written; a damaged entry counted and warned about once; a failed write that turns storing off.
+
+    Subclasses name their folder (:attr:`parts`) and, for the warning, what an entry is and what
+    is done again (:attr:`entry`, :attr:`again`, :attr:`again_silently`).
+
+    Args:
+        root: the folder; ``None`` is ``cache_dir(*parts)``, resolved on first use (so
+            ``$OBJM_CACHE_DIR`` set after construction still counts). A folder that cannot
+            be written means no cache (:attr:`root` is ``None``).
+    """
+
+    parts: tuple[str, ...] = ()
+    entry = "cache entry"
+    again = "computing it again"
+    again_silently = "computed again silently"
+
+    def __init__(self, root: str | os.PathLike | None = None) -> None:
+        self._root = Path(root) if root is not None else None
+        self._resolved = root is not None
+        if root is None:
+            check_cache_root()  # OBJM_CACHE_DIR naming a file fails here, before a run writes anything
+        self._writable = True
+        self._warned = False
+        self.damaged = 0  # entries that failed their check (made again)
+
+    @property
+    def root(self) -> Path | None:
+        """The cache folder, or ``None`` when it cannot be written (no cache)."""
+        if not self._resolved:
+            self._resolved = True
+            self._root = writable_cache_dir(*self.parts)
+        return self._root
+
+    def _damaged(self, path: str | os.PathLike, why: str) -> None:
+        """Count a damaged entry; warn the first time, later ones at debug level."""
+        self.damaged += 1
+        (log.debug if self._warned else log.warning)(
+            "%s %s is damaged (%s): %s%s", self.entry, path, why, self.again,
+            "" if self._warned else f" (further damaged entries of this cache are {self.again_silently})")
+        self._warned = True
+
+    def _write_failed(self, path: str | os.PathLike, exc: OSError) -> None:
+        """A write that failed: store nothing more in this cache (reported once, :func:`cache_write_failed`)."""
+        self._writable = False
+        cache_write_failed(path, exc)
 
 
 def _warn_once(message: str, key: str | None = None) -> None:

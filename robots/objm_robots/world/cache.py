@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 import os
 import zipfile
 from functools import lru_cache
@@ -30,7 +29,7 @@ import numpy as np
 
 from objm.io.checksums import arrays_digest
 from objm.io.atomic import atomic_open
-from objm.paths import cache_write_failed, check_cache_root, writable_cache_dir
+from objm.paths import CacheFolder
 from objm_robots.world.appearance import Appearance
 from objm_robots.world.camera import Camera
 from objm_robots.world.catalogue import Catalogue
@@ -38,7 +37,6 @@ from objm_robots.world.scene import SceneSpec, Table
 
 __all__ = ["RENDER_VERSION", "render_key", "RenderCache"]
 
-log = logging.getLogger("objm.cache")
 
 #: The zip comment of an entry: this prefix, then the digest.
 _COMMENT = b"objm-render 1 blake2b="
@@ -76,7 +74,7 @@ def render_key(
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-class RenderCache:
+class RenderCache(CacheFolder):
     """A folder of ``<key[:2]>/<key>.npz`` files of named arrays, written atomically, checksummed.
 
     Args:
@@ -85,22 +83,8 @@ class RenderCache:
             that cannot be written means no cache (:attr:`root` is ``None``).
     """
 
-    def __init__(self, root: str | os.PathLike | None = None) -> None:
-        self._root = Path(root) if root is not None else None
-        self._resolved = root is not None
-        if root is None:
-            check_cache_root()  # OBJM_CACHE_DIR naming a file fails here, before a run writes anything
-        self._writable = True
-        self._warned = False
-        self.damaged = 0  # entries that failed their check (rendered again)
-
-    @property
-    def root(self) -> Path | None:
-        """The cache folder, or ``None`` when it cannot be written (no cache)."""
-        if not self._resolved:
-            self._resolved = True
-            self._root = writable_cache_dir("sim", "renders")
-        return self._root
+    parts = ("sim", "renders")
+    entry, again, again_silently = "render cache entry", "rendering it again", "re-rendered silently"
 
     def path(self, key: str) -> Path | None:
         """The file of ``key`` (``None`` without a cache)."""
@@ -171,14 +155,6 @@ class RenderCache:
             return None
         return tail[_EOCD_SIZE + len(_COMMENT):].decode("ascii", "replace"), size
 
-    def _damaged(self, path: Path, why: str) -> None:
-        self.damaged += 1
-        (log.debug if self._warned else log.warning)(
-            "render cache entry %s is damaged (%s): rendering it again%s", path, why,
-            "" if self._warned else " (further damaged entries of this cache are re-rendered silently)")
-        self._warned = True
-        return None
-
     def save(self, key: str, **arrays: np.ndarray) -> Path | None:
         """Store arrays and their checksum under ``key`` (temp file in the same folder, then ``os.replace``).
 
@@ -203,8 +179,7 @@ class RenderCache:
                         np.lib.format.write_array(member, arr, allow_pickle=False)
                 zf.comment = _COMMENT + digest.encode("ascii")
         except OSError as exc:
-            self._writable = False
-            cache_write_failed(path, exc)
+            self._write_failed(path, exc)
             return None
         return path
 
