@@ -296,6 +296,27 @@ def crop_pool(n_classes: int, per_class: int, seed: int = 0) -> list[list[Crop]]
     return [[synthetic_crop(rng, c, f"bench:{c}/{i}") for i in range(per_class)] for c in range(n_classes)]
 
 
+def sim_problems(n_problems: int, n_way: int = 8) -> list[Any]:
+    """The first ``n_problems`` sim problems (renders from objm's render cache)."""
+    from objm_datasets.sim import SimDataset
+
+    return [p for p in SimDataset(n_way=n_way, n_problems=n_problems).problems(0) if hasattr(p, "source")]
+
+
+def hungarian_assignments(matcher: Any, problems: list[Any]) -> tuple[list[np.ndarray], int, int]:
+    """Hungarian assignments of every problem from ``matcher``'s similarities, and the correct / valid counts."""
+    from objm.method.match import match
+    from objm_plugins.assigners import HungarianAssigner
+
+    assigner = HungarianAssigner()
+    out, correct, valid = [], 0, 0
+    for problem, s in zip(problems, matcher.similarity_many(problems)):
+        m = match(matcher, assigner, problem, s)
+        out.append(m.assignment)
+        correct, valid = correct + m.score.correct, valid + m.score.valid
+    return out, correct, valid
+
+
 def problems_from_pool(pool: list[list[Crop]], n_problems: int, n_way: int, seed: int = 0) -> list[MatchingProblem]:
     """The paper's LVIS recipe: N labels, then two different crops per label (source, target)."""
     rng = np.random.default_rng(seed)

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from _common import Goal, Record, machine, print_records, use_temporary_cache
+from _common import Goal, Record, hungarian_assignments, machine, print_records, sim_problems, use_temporary_cache
 
 #: The paper's model-backed matchers (CLIP-Discrete and the fused matcher store CLIP's image features too).
 MATCHERS = ("alexnet_s", "resnet50_s", "resnet50_g", "clip_visual", "clip_semfeat")
@@ -52,26 +52,6 @@ QUICK = ["--problems", "4"]
 def run(quick: bool) -> list[Record]:
     """The records of one measurement (``--quick``: fewer problems)."""
     return measure(parser().parse_args(QUICK if quick else []))
-
-
-def sim_problems(n_problems: int, n_way: int = 8) -> list[Any]:
-    """The first ``n_problems`` sim problems (renders from objm's render cache)."""
-    from objm_datasets.sim import SimDataset
-
-    return [p for p in SimDataset(n_way=n_way, n_problems=n_problems).problems(0) if hasattr(p, "source")]
-
-
-def _assignments(matcher: Any, problems: list[Any]) -> tuple[list[np.ndarray], int, int]:
-    from objm.method.match import match
-    from objm_plugins.assigners import HungarianAssigner
-
-    assigner = HungarianAssigner()
-    out, correct, valid = [], 0, 0
-    for problem, s in zip(problems, matcher.similarity_many(problems)):
-        m = match(matcher, assigner, problem, s)
-        out.append(m.assignment)
-        correct, valid = correct + m.score.correct, valid + m.score.valid
-    return out, correct, valid
 
 
 def _cached(name: str, dtype: str, device: str) -> Any:
@@ -100,7 +80,7 @@ def measure(args: argparse.Namespace) -> list[Record]:
             warm.prepare(crops)
             assert warm.stats()["crops_embedded"] == 0, warm.stats()
             dim = int(warm.features(crops[:1]).shape[1])
-            result[dtype] = _assignments(warm, problems)
+            result[dtype] = hungarian_assignments(warm, problems)
         (a32, c32, v32), (a16, c16, v16) = result["float32"], result["float16"]
         same = float(np.mean([np.array_equal(a, b) for a, b in zip(a32, a16)]))
         ratio = size["float16"] / size["float32"]

@@ -48,7 +48,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _common import Goal, Record, alternating_medians, machine, median, print_records, use_temporary_cache
+from _common import (Goal, Record, alternating_medians, machine, median, print_records, sim_problems,
+                     use_temporary_cache)
 
 GOAL = 0.9
 MODEL, PRETRAINED = "ViT-B-32", "openai"  # conf/matcher/clip_semfeat.yaml
@@ -82,12 +83,10 @@ def run(quick: bool) -> list[Record]:
 
 def sim_crops(n_crops: int, n_way: int = 8) -> list[Any]:
     """At least ``n_crops`` unique crops of sim problems (renders from objm's render cache)."""
-    from objm_datasets.sim import SimDataset
-
     crops: dict[str, Any] = {}
     n_problems = -(-n_crops // (2 * n_way)) + 2
-    for problem in SimDataset(n_way=n_way, n_problems=n_problems).problems(0):
-        for c in (*getattr(problem, "source", ()), *getattr(problem, "target", ())):
+    for problem in sim_problems(n_problems, n_way):
+        for c in (*problem.source, *problem.target):
             crops.setdefault(c.key, c)
     if len(crops) < n_crops:
         raise RuntimeError(f"the sim problems gave {len(crops)} crops, fewer than {n_crops}")

@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from _common import Goal, Record, alternating_medians, machine, median, print_records, use_temporary_cache
+from _common import (Goal, Record, alternating_medians, hungarian_assignments, machine, median, print_records,
+                     sim_problems, use_temporary_cache)
 
 MODEL, PRETRAINED = "ViT-B-32", "openai"  # conf/matcher/clip_semfeat.yaml
 #: The cosine a reduced precision must keep (issue 17 §7's criterion for fp16 on a GPU).
@@ -129,27 +130,6 @@ def run(quick: bool) -> list[Record]:
     return measure(parser().parse_args(QUICK if quick else []))
 
 
-def sim_problems(n_problems: int, n_way: int = 8) -> list[Any]:
-    """The first ``n_problems`` sim problems (renders from objm's render cache)."""
-    from objm_datasets.sim import SimDataset
-
-    return [p for p in SimDataset(n_way=n_way, n_problems=n_problems).problems(0) if hasattr(p, "source")]
-
-
-def _assignments(matcher: Any, problems: list[Any]) -> tuple[list[np.ndarray], int, int]:
-    """Hungarian assignments of every problem, and the correct / valid counts."""
-    from objm.method.match import match
-    from objm_plugins.assigners import HungarianAssigner
-
-    assigner = HungarianAssigner()
-    out, correct, valid = [], 0, 0
-    for problem, s in zip(problems, matcher.similarity_many(problems)):
-        m = match(matcher, assigner, problem, s)
-        out.append(m.assignment)
-        correct, valid = correct + m.score.correct, valid + m.score.valid
-    return out, correct, valid
-
-
 def measure(args: argparse.Namespace) -> list[Record]:
     """Measure, print the detail lines, and return the records."""
     from objm.embedding.matcher import EmbeddingMatcher
@@ -187,8 +167,8 @@ def measure(args: argparse.Namespace) -> list[Record]:
                       notes=f"median {np.median(cos):.6f}, {len(crops)} sim crops, {MODEL}/{PRETRAINED} "
                             "random weights")]
     for label, matchers in (("CLIP-SemFeat", semfeat), ("CLIPVisual", visual)):
-        (a32, c32, v32), (alow, clow, vlow) = _assignments(matchers["fp32"], problems), \
-            _assignments(matchers[low], problems)
+        (a32, c32, v32), (alow, clow, vlow) = hungarian_assignments(matchers["fp32"], problems), \
+            hungarian_assignments(matchers[low], problems)
         same = float(np.mean([np.array_equal(a, b) for a, b in zip(a32, alow)]))
         targets = np.concatenate([a == b for a, b in zip(a32, alow)])
         print(f"{label}: identical assignment in {same:.1%} of problems, {targets.mean():.1%} of targets; "
