@@ -125,10 +125,14 @@ def _print(record: dict[str, Any], fmt: str) -> None:
     for side in ("goal", "current"):
         for i in record[f"unmatched_{side}"]:
             entry = objects[side][i]
-            why = f"skipped: {entry['area']} px < min_area" if entry["skipped"] else "no partner"
-            rest.add_row(side, escape(_shown(i, entry["name"])), why)
+            rest.add_row(side, escape(_shown(i, entry["name"])), _unmatched_why(entry))
     if rest.row_count or fmt != "table":
         emit_table(rest)
+
+
+def _unmatched_why(entry: dict[str, Any]) -> str:
+    """Why an object has no pair: skipped as too small, or no partner."""
+    return f"skipped: {entry['area']} px < min_area" if entry["skipped"] else "no partner"
 
 
 def _csv_table(record: dict[str, Any]) -> Any:
@@ -145,8 +149,7 @@ def _csv_table(record: dict[str, Any]) -> Any:
         for i in record[f"unmatched_{side}"]:
             entry = objects[side][i]
             shown = Text(_shown(i, entry["name"]))
-            why = f"skipped: {entry['area']} px < min_area" if entry["skipped"] else "no partner"
-            table.add_row(shown if side == "goal" else "", shown if side == "current" else "", "", why)
+            table.add_row(shown if side == "goal" else "", shown if side == "current" else "", "", _unmatched_why(entry))
     return table
 
 

@@ -90,10 +90,7 @@ def print_results(results: dict[str, Any]) -> None:
         str(results.get("setting") or "-"),
         _fmt_way(results),
         str(results.get("n_problems")),
-        _fmt_acc(metrics),
-        *((_fmt_rate(metrics, "no_match_rate", "left_unmatched", "unpartnered"),
-           _fmt_rate(metrics, "precision", "pairs_correct", "pairs_predicted"),
-           _fmt_rate(metrics, "recall", "pairs_correct", "partnered"), _fmt_rate(metrics, "f1")) if wide else ()),
+        *_result_cells(metrics, wide),
     )
     emit_table(table)
     if results.get("weights") == "random":
@@ -109,12 +106,13 @@ def print_sweep_summary(job_returns: Any) -> list[Any]:
                for jr in flat)
     columns = ["accuracy", *(("no-match", "precision", "recall", "F1") if wide else ())]
     failures, _ = print_sweep_table(job_returns, f"objm sweep: {_count(job_returns)} job(s)", columns,
-                                    lambda results: _sweep_cells(results["metrics"], wide))
+                                    lambda results: _result_cells(results["metrics"], wide))
     return failures
 
 
-def _sweep_cells(metrics: dict[str, Any], wide: bool) -> list[str]:
-    """One finished job's cells in the sweep table: the accuracy, and the open-world figures where shown."""
+def _result_cells(metrics: dict[str, Any], wide: bool) -> list[str]:
+    """A run's result cells (its table, a sweep's row): the accuracy, and with ``wide`` the open-world
+    figures (no-match, precision, recall, F1)."""
     cells = [_fmt_acc(metrics)]
     if wide:
         cells += [_fmt_rate(metrics, "no_match_rate", "left_unmatched", "unpartnered"),
