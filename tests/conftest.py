@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -165,3 +166,21 @@ def fake_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     default_registry.cache_clear()
     for module in written:
         sys.modules.pop(module, None)
+
+
+@pytest.fixture
+def cache_log():
+    """Messages logged on ``objm.cache`` at WARNING or above during the test."""
+    records: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record.getMessage())
+
+    logger = logging.getLogger("objm.cache")
+    handler, old = Keep(logging.WARNING), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    yield records
+    logger.removeHandler(handler)
+    logger.setLevel(old)

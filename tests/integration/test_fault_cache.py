@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
-import logging
 import os
 import zipfile
 from pathlib import Path
@@ -30,24 +29,6 @@ SMALL = dict(image_size=(128, 96), min_area=16, n_problems=3, n_way=4)
 def _fresh_warnings(monkeypatch):
     """Each test sees objm.paths' once-per-process warnings afresh."""
     monkeypatch.setattr(objm.paths, "_warned", set())
-
-
-@pytest.fixture
-def cache_log():
-    """Messages logged on ``objm.cache`` at WARNING or above during the test."""
-    records: list[str] = []
-
-    class Keep(logging.Handler):
-        def emit(self, record: logging.LogRecord) -> None:
-            records.append(record.getMessage())
-
-    logger = logging.getLogger("objm.cache")
-    handler, old = Keep(logging.WARNING), logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
-    yield records
-    logger.removeHandler(handler)
-    logger.setLevel(old)
 
 
 def encode(crops) -> np.ndarray:

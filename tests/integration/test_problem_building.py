@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
-import logging
 import os
 from pathlib import Path
 
@@ -40,24 +39,6 @@ PINNED = {
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("OBJM_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(objm.paths, "_warned", set())
-
-
-@pytest.fixture
-def cache_log():
-    """Messages logged on ``objm.cache`` at WARNING or above during the test."""
-    records: list[str] = []
-
-    class Keep(logging.Handler):
-        def emit(self, record: logging.LogRecord) -> None:
-            records.append(record.getMessage())
-
-    logger = logging.getLogger("objm.cache")
-    handler, old = Keep(logging.WARNING), logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
-    yield records
-    logger.removeHandler(handler)
-    logger.setLevel(old)
 
 
 def problem_digest(p) -> str:
