@@ -32,7 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from objm.reports.deterioration import CurveGroup, deterioration_figure, plot_deterioration
-from objm.reports.figures import CORRECT, UNCOUNTED, WRONG, mark_random_weights, new_figure, save_png
+from objm.reports.figures import CORRECT, UNCOUNTED, WRONG, mark_random_weights, new_figure, plain_text, save_png
 from objm.reports.plot_marks import (BOX_KINDS, RANDOM_WEIGHTS_LABEL, similarity_boxes, similarity_cell_texts,
                                      similarity_decimals)
 
@@ -82,10 +82,12 @@ def match_figure(problem: Any, assignment: Sequence[int], per_target: Sequence[b
 
     for i, crop in enumerate(targets):
         place(crop, i, top)
-        ax.text(i + box / 2, top + box + 0.05, crop.label or "?", ha="center", va="bottom", fontsize=7)
+        plain_text(ax, i + box / 2, top + box + 0.05, crop.label or "?", ha="center", va="bottom", fontsize=7,
+                   color="black", in_layout=True)
     for j, crop in enumerate(sources):
         place(crop, j, 0.0)
-        ax.text(j + box / 2, -0.05, crop.label or "?", ha="center", va="top", fontsize=7)
+        plain_text(ax, j + box / 2, -0.05, crop.label or "?", ha="center", va="top", fontsize=7, color="black",
+                   in_layout=True)
     for i, a in enumerate(assignment):
         ok = per_target[i] if i < len(per_target) else None
         if 0 <= int(a) < len(sources):
@@ -173,9 +175,7 @@ def similarity_figure(similarity: np.ndarray, problem: Any, assignment: Sequence
         size = 6 if max((len(t) for row in texts for t in row), default=0) > 6 else 7
         for i in range(n_t):
             for j in range(n_s):
-                ax.text(j, i, texts[i][j], ha="center", va="center", fontsize=size,
-                        color="black" if shown[i, j] > middle else "white",
-                        in_layout=False)  # inside the axes: the layout and the crop need not measure them
+                plain_text(ax, j, i, texts[i][j], fontsize=size, color="black" if shown[i, j] > middle else "white")
     kinds = []
     for box in similarity_boxes(problem, assignment, per_target):
         ax.add_patch(_box_artist(box.kind, box.row, box.col))
