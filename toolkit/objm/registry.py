@@ -84,20 +84,25 @@ def _check_kind(kind: str) -> str:
 
 
 def _installed_plugins() -> list[PluginInfo]:
-    """Every objm entry point of every installed distribution (metadata only)."""
+    """Every objm entry point of every installed distribution (metadata only).
+
+    One pass over the installed distributions for every group (``entry_points(group=...)``
+    walks them all each time), and each distribution's metadata read once, not once an
+    entry point: a warm ``objm run`` spent a fifth of a second here.
+    """
+    installed = metadata.entry_points()  # every distribution's entry points, read once
+    origins: dict[int, tuple[str, str]] = {}
     found: set[PluginInfo] = set()
     for kind, group in KINDS.items():
-        for ep in metadata.entry_points(group=group):
+        for ep in installed.select(group=group):
             dist = getattr(ep, "dist", None)
-            found.add(
-                PluginInfo(
-                    kind=kind,
-                    name=ep.name,
-                    value=ep.value,
-                    distribution=dist.metadata["Name"] if dist is not None else "unknown",
-                    version=dist.version if dist is not None else "unknown",
-                )
-            )
+            if dist is None:
+                origin = ("unknown", "unknown")
+            elif id(dist) in origins:
+                origin = origins[id(dist)]
+            else:
+                origin = origins[id(dist)] = (dist.metadata["Name"], dist.version)
+            found.add(PluginInfo(kind=kind, name=ep.name, value=ep.value, distribution=origin[0], version=origin[1]))
     return sorted(found, key=lambda p: (p.kind, p.name, p.distribution))
 
 
