@@ -181,11 +181,19 @@ def measure(args: argparse.Namespace) -> list[Record]:
     times = alternating_medians({name: (lambda e=e: e.encode_images(speed_crops)) for name, e in ext.items()},
                                 args.repeats)
     rate = {name: len(speed_crops) / median(ts) for name, ts in times.items()}
+    cpu = ""
+    if args.device == "cpu" and low == "bf16":
+        from objm.embedding.devices import native_bf16
+
+        native = native_bf16()
+        cpu = ("; CPU with native bf16" if native else "; CPU without native bf16 (emulated)" if native is False
+               else "; CPU's bf16 support unknown")
     print(f"speed: fp32 {rate['fp32']:.2f} crops/s, {low} {rate[low]:.2f} crops/s: {rate[low] / rate['fp32']:.2f}x "
-          f"(batch {args.batch_size}, {len(speed_crops)} crops, median of {args.repeats})")
+          f"(batch {args.batch_size}, {len(speed_crops)} crops, median of {args.repeats}{cpu})")
     records.append(Record(name=f"encode_images at {low}", figure=rate[low], unit="crops/s",
                           ratio=rate[low] / rate["fp32"], ratio_of=f"{low} / fp32 throughput",
-                          notes=f"fp32 {rate['fp32']:.2f} crops/s, batch {args.batch_size}, median of {args.repeats}"))
+                          notes=f"fp32 {rate['fp32']:.2f} crops/s, batch {args.batch_size}, median of {args.repeats}"
+                                f"{cpu}"))
     if args.warm_problems > 0:
         records.extend(warm_runs(args.warm_problems, args.warm_repeats, renders))
     return records

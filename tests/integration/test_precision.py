@@ -45,6 +45,39 @@ def test_bf16_on_the_cpu_agrees_with_fp32_and_is_cached_apart(tiny_clip, tmp_pat
     assert m32.stats()["crops_embedded"] == len(crops)  # nothing from the bf16 namespace
 
 
+X86_AVX2 = "processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse sse2 avx avx2 fma\n"
+X86_AMX = "processor\t: 0\nflags\t\t: fpu avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
+ARM_BF16 = "processor\t: 0\nFeatures\t: fp asimd sve bf16 i8mm\n"
+
+
+@pytest.mark.parametrize("cpuinfo, native", [(X86_AVX2, False), (X86_AMX, True), (ARM_BF16, True),
+                                             ("processor\t: 0\n", None), ("", None)])
+def test_native_bf16_is_read_from_the_cpus_flags(cpuinfo, native):
+    from objm.embedding.devices import native_bf16
+
+    assert native_bf16(cpuinfo) is native
+
+
+@pytest.mark.parametrize("native, warned", [(False, True), (True, False), (None, False)])
+def test_bf16_on_a_cpu_that_emulates_it_is_warned_about_when_the_model_is_built(tiny_clip, monkeypatch, caplog,
+                                                                                  native, warned):
+    from objm_plugins.extractors import _torch_base
+
+    monkeypatch.setattr(_torch_base, "native_bf16", lambda: native)
+    extractor = _tiny_clip(precision="bf16")
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="objm.weights"):
+        extractor.model
+    said = [r.getMessage() for r in caplog.records if "bfloat16" in r.getMessage()]
+    assert bool(said) is warned
+    if warned:
+        assert "precision=fp32" in said[0] and "slower" in said[0]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="objm.weights"):
+        _tiny_clip(precision="fp32").model  # fp32 is never warned about
+    assert not [r for r in caplog.records if "bfloat16" in r.getMessage()]
+
+
 def test_precision_is_auto_by_default_and_fp32_in_the_papers_presets():
     def precision(command, overrides):
         return OmegaConf.to_container(compose(command, overrides).matcher, resolve=True)["precision"]

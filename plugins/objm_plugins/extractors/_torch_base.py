@@ -38,7 +38,7 @@ from typing import Any, Callable
 import numpy as np
 
 from objm.weights.checkpoints import load_into, load_state_dict
-from objm.embedding.devices import device_type, dtype_name, resolve_device
+from objm.embedding.devices import device_type, dtype_name, native_bf16, resolve_device
 from objm.errors import ConfigError, DataError
 from objm.types import Crop
 from objm.weights.resolve import ResolvedWeights, WeightsSpec, random_weights, resolve
@@ -260,6 +260,10 @@ class TorchExtractor:
                 else:
                     model, transform, mean = self._build()
             model = model.eval().to(device=self.device, dtype=self.dtype)
+            if self.device.type == "cpu" and self.dtype_name == "bfloat16" and native_bf16() is False:
+                log.warning("%s: precision=bf16 on a CPU without native bfloat16 (no AVX512-BF16, AMX or Arm BF16): "
+                            "torch emulates it, several times slower than fp32; use precision=fp32 (the CPU's "
+                            "default) here", self.model_id)
             if self.device.type == "cuda":
                 torch.backends.cudnn.benchmark = True  # fixed input sizes: let cuDNN pick its fastest kernels
             self._model, self._transform = model, transform

@@ -16,7 +16,7 @@ from typing import Any
 from objm.errors import ConfigError
 
 __all__ = ["PRECISIONS", "DTYPE_NAMES", "resolve_device", "resolve_dtype", "describe_device", "device_type",
-           "dtype_name", "accelerator_possible"]
+           "dtype_name", "accelerator_possible", "native_bf16", "BF16_FLAGS"]
 
 #: Accepted values of a model-backed plugin's ``precision``.
 PRECISIONS = ("auto", "fp32", "fp16", "bf16")
@@ -43,6 +43,41 @@ def accelerator_possible() -> bool:
     if not sys.platform.startswith("linux"):
         return True
     return any(glob.glob(pattern) for pattern in _GPU_NODES)
+
+
+#: CPU flags (Linux ``/proc/cpuinfo``) of native bfloat16 arithmetic: x86's AVX512-BF16 and AMX, Arm's BF16.
+BF16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
+
+
+def native_bf16(cpuinfo: str | None = None) -> bool | None:
+    """Whether this CPU computes in bfloat16 natively (None: cannot tell).
+
+    Without it (an x86 CPU with AVX2 only, say), torch emulates bfloat16 and a model runs
+    several times *slower* than in float32 — 0.12–0.15× measured on an AMD EPYC with AVX2
+    (``benchmarks/precision_agreement.py``) — where AMX makes it about 4× faster.
+
+    Args:
+        cpuinfo: the text of ``/proc/cpuinfo`` (read when None; tests pass their own).
+
+    Returns:
+        True or False from the CPU's flags on Linux; None elsewhere, or when they cannot be read.
+    """
+    if cpuinfo is None:
+        if not sys.platform.startswith("linux"):
+            return None
+        try:
+            with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+                cpuinfo = fh.read()
+        except OSError:
+            return None
+    flags: set[str] = set()
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip().lower() in ("flags", "features"):  # x86, Arm
+            flags.update(value.split())
+    if not flags:
+        return None
+    return bool(flags & BF16_FLAGS)
 
 
 def device_type(name: str = "auto") -> str:
