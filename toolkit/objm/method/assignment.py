@@ -137,6 +137,8 @@ def check_similarity(similarity: np.ndarray) -> np.ndarray:
     if arr.dtype == np.bool_ or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise DataError(f"similarity matrix must hold real numbers, got dtype {arr.dtype}")
     arr = arr.astype(np.float64, copy=False)
+    if np.isfinite(arr).all():  # the common case in one pass; the counts only for the message
+        return arr
     n_nan = int(np.isnan(arr).sum())
     n_inf = int(np.isinf(arr).sum())
     if n_nan or n_inf:
