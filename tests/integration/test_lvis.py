@@ -84,6 +84,33 @@ def test_problem_rules(ds: LvisDataset) -> None:
         assert all(s_img[label] != t_img[label] for label in tgt)  # the two crops come from two images
 
 
+def _plan_one_draw_at_a_time(ds: LvisDataset, index: int, seed: int):
+    """The plan as objm drew it before its draws were batched (an independent formulation):
+    every problem a user has run stays the same problem."""
+    from objm_datasets.lvis.dataset import PROBLEM_VERSION
+
+    rng = np.random.default_rng([PROBLEM_VERSION, int(seed) & 0xFFFFFFFFFFFFFFFF, int(index), ds.n_way,
+                                 ds._fingerprint])
+    chosen = rng.choice(ds._usable, size=ds.n_way, replace=False)
+    source, target = [], []
+    for k in chosen:
+        rows = ds.index.by_class[int(k)]
+        a = int(rng.integers(len(rows)))
+        b = int(rng.integers(len(rows) - 1))
+        b += b >= a
+        source.append(int(rows[a]))
+        target.append(int(rows[b]))
+    order = rng.permutation(ds.n_way)
+    return [source[int(j)] for j in order], target, [ds.index.classes[int(k)] for k in chosen]
+
+
+def test_problems_are_the_ones_drawn_one_draw_at_a_time(ds: LvisDataset) -> None:
+    for seed in (0, 3):
+        for i in range(ds.n_problems):
+            plan = ds.plan(i, seed)
+            assert (plan.source, plan.target, plan.labels) == _plan_one_draw_at_a_time(ds, i, seed)
+
+
 def test_problems_depend_only_on_seed_and_index(ds: LvisDataset) -> None:
     keys = lambda p: ([c.key for c in p.source], [c.key for c in p.target])  # noqa: E731
     a = [keys(p) for p in ds.problems(5)]

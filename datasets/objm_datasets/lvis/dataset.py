@@ -221,14 +221,17 @@ class LvisDataset:
         rng = np.random.default_rng([PROBLEM_VERSION, int(seed) & 0xFFFFFFFFFFFFFFFF, int(index), self.n_way,
                                      self._fingerprint])
         chosen = rng.choice(self._usable, size=self.n_way, replace=False)
-        source, target = [], []
-        for k in chosen:
-            rows = self.index.by_class[int(k)]
-            a = int(rng.integers(len(rows)))
-            b = int(rng.integers(len(rows) - 1))
-            b += b >= a  # a second, different instance: (first-instance rule) from another image
-            source.append(int(rows[a]))
-            target.append(int(rows[b]))
+        by_class = [self.index.by_class[int(k)] for k in chosen]
+        # Per class an instance a, then a second, different one b (first-instance rule: from another
+        # image): the draws a1, b1, a2, b2, … in one call, the same stream as one call a draw.
+        highs = np.empty(2 * len(by_class), dtype=np.int64)
+        highs[0::2] = [len(rows) for rows in by_class]
+        highs[1::2] = highs[0::2] - 1
+        draws = rng.integers(0, highs)
+        a, b = draws[0::2], draws[1::2]
+        b = b + (b >= a)
+        source = [int(rows[i]) for rows, i in zip(by_class, a.tolist())]
+        target = [int(rows[i]) for rows, i in zip(by_class, b.tolist())]
         order = rng.permutation(self.n_way)
         labels = [self.index.classes[int(k)] for k in chosen]
         if self.distractors == (0, 0) and self.missing == (0, 0):
