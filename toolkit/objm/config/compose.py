@@ -345,6 +345,33 @@ def guarded(task: Callable[[DictConfig], Any]) -> Callable[[DictConfig], Any]:
     return wrapper
 
 
+def _run_composed(hydra: Any, config_name: str, cfg: DictConfig, task_function: Callable[[DictConfig], Any]) -> Any:
+    """``Hydra.run`` on the config :func:`launch` composed and checked already.
+
+    ``Hydra.run`` composes the config again from the same overrides (the same config: a
+    fifth of a second, a tenth of a warm run); this is the rest of it, step for step: Hydra's
+    logging, the run mode, the callbacks around :func:`hydra.core.utils.run_job` (which makes
+    the run directory, writes ``.hydra/`` and runs the task in it).
+    """
+    from hydra._internal.callbacks import Callbacks
+    from hydra.core.utils import configure_log, run_job
+    from hydra.types import HydraContext, RunMode
+    from omegaconf import read_write
+
+    configure_log(cfg.hydra.hydra_logging, cfg.hydra.verbose)
+    if cfg.hydra.mode is None:
+        with read_write(cfg.hydra):
+            cfg.hydra.mode = RunMode.RUN
+    callbacks = Callbacks(cfg)
+    callbacks.on_run_start(config=cfg, config_name=config_name)
+    ret = run_job(hydra_context=HydraContext(config_loader=hydra.config_loader, callbacks=callbacks),
+                  task_function=task_function, config=cfg, job_dir_key="hydra.run.dir", job_subdir_key=None,
+                  configure_logging=True)
+    callbacks.on_run_end(config=cfg, config_name=config_name, job_return=ret)
+    _ = ret.return_value  # a failed job raises here, as in Hydra.run
+    return ret
+
+
 def launch(config_name: str, task: Callable[[DictConfig], Any], overrides: list[str], *,
            multirun: bool = False, job_name: str | None = None) -> Any:
     """Run ``task`` on the composed config through Hydra (run or multirun).
@@ -384,7 +411,7 @@ def launch(config_name: str, task: Callable[[DictConfig], Any], overrides: list[
         try:
             if multirun:
                 return hydra.multirun(config_name=config_name, task_function=guarded(task), overrides=overrides)
-            ret = hydra.run(config_name=config_name, task_function=guarded(task), overrides=overrides)
+            ret = _run_composed(hydra, config_name, cfg, guarded(task))
         except Exception as exc:
             from hydra.errors import HydraException
             from omegaconf.errors import OmegaConfBaseException
