@@ -4,8 +4,10 @@ Issue 17 §3, start-up: a warm 50-problem ``objm run matcher=clip_semfeat`` (eve
 the embedding cache, renders in the render cache) should take <= 2 s with ``plots=false``, and
 plots <= 0.2 s a picture. Timed as the user runs it (the installed ``objm`` in a subprocess,
 wall clock, start-up included), plots off, on for 1 problem and on for 5 alternately, medians; a
-picture's time is the slope between the two plotted runs (a match picture and a heat map per
-problem), and the first picture's one-off cost (importing matplotlib) is printed beside it.
+picture's time is the slope of the runs' own plots stage (``results.json``'s ``timings_s.plots``)
+between the two plotted runs (a match picture and a heat map per problem) — the slope of their
+whole wall clocks, printed beside it, carries the machine's noise of a whole process — and the
+first picture's one-off cost (importing matplotlib) is printed beside it.
 
 Issue 17 §3, precision: ``matcher.precision=bf16`` runs the CLIP towers in bfloat16 (fast on CPUs with
 AVX-512 BF16 / AMX); float32 stays the default and the paper's presets pin it, unless the
@@ -34,6 +36,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -102,26 +105,36 @@ def warm_runs(n_problems: int, repeats: int, renders: Path, plotted: int = 5) ->
     sides = {"off": ["plots=false"], "one": ["plots=true", "plot_problems=1"],
              "many": ["plots=true", f"plot_problems={plotted}"]}
     times: dict[str, list[float]] = {name: [] for name in sides}
+    drawing: dict[str, list[float]] = {name: [] for name in sides}  # the run's own plots stage (results.json)
     for r in range(max(1, repeats)):
         for name in (list(sides) if r % 2 == 0 else list(sides)[::-1]):
-            times[name].append(_objm([*base, *sides[name], f"hydra.run.dir={runs / f'{name}-{r}'}"], env))
+            folder = runs / f"{name}-{r}"
+            times[name].append(_objm([*base, *sides[name], f"hydra.run.dir={folder}"], env))
+            timings = json.loads((folder / "results.json").read_text()).get("timings_s", {})
+            drawing[name].append(float(timings.get("plots", float("nan"))))
     pictures = {name: len(list((runs / f"{name}-0" / "plots").glob("*.png"))) for name in sides}
     off, one, many = (median(times[name]) for name in sides)
-    per_picture = (many - one) / max(1, pictures["many"] - pictures["one"])
-    one_off = one - off - per_picture * pictures["one"]
+    further = max(1, pictures["many"] - pictures["one"])
+    wall_slope = (many - one) / further
+    # A picture's cost from the runs' own plots stage: the whole process's wall clock varies by
+    # more than a picture from one run to the next on a shared machine; the stage timer does not.
+    per_picture = (median(drawing["many"]) - median(drawing["one"])) / further
+    one_off = median(drawing["one"]) - per_picture * pictures["one"]
     print(f"warm objm run matcher=clip_semfeat n_problems={n_problems}: {off:.2f} s with plots=false; plots=true: "
-          f"{one:.2f} s ({pictures['one']} pictures), {many:.2f} s ({pictures['many']} pictures): "
-          f"{per_picture:.3f} s a further picture, {one_off:.2f} s once (matplotlib's import); the cold run that "
-          f"filled the cache {fill:.1f} s")
+          f"{one:.2f} s ({pictures['one']} pictures), {many:.2f} s ({pictures['many']} pictures); the plots stage "
+          f"{median(drawing['one']):.2f} s and {median(drawing['many']):.2f} s: {per_picture:.3f} s a further picture "
+          f"(from the wall clocks: {wall_slope:.3f} s), {one_off:.2f} s once (matplotlib's import); the cold run "
+          f"that filled the cache {fill:.1f} s")
     notes = f"installed objm in a subprocess, start-up included, median of {repeats}, ViT-B-32 random weights"
     return [Record(name=f"warm objm run matcher=clip_semfeat n_problems={n_problems}, plots=false", figure=off,
                    unit="s", goal=Goal(f"<= {WARM_GOAL} s", WARM_GOAL, "<="), notes=notes),
             Record(name="plots, seconds a picture", figure=per_picture, unit="s",
                    goal=Goal(f"<= {PLOT_GOAL} s a picture", PLOT_GOAL, "<="),
-                   notes=f"slope between {pictures['one']} and {pictures['many']} pictures (match pictures and "
-                         f"heat maps, random-weights label); {notes}"),
+                   notes=f"slope of the runs' plots stage (results.json timings_s) between {pictures['one']} and "
+                         f"{pictures['many']} pictures (match pictures and heat maps, random-weights label); the "
+                         f"wall clocks' slope {wall_slope:.3f} s; {notes}"),
             Record(name="plots, one-off cost of the first picture", figure=one_off, unit="s",
-                   notes=f"plots=true plot_problems=1 minus plots=false minus {pictures['one']} pictures at the "
+                   notes=f"the plots stage of plots=true plot_problems=1 minus {pictures['one']} pictures at the "
                          f"slope: importing matplotlib and its fonts; {notes}")]
 
 

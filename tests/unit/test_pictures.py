@@ -77,6 +77,12 @@ def test_boxes_outline_the_chosen_and_the_true_matches():
     assert same == [SimilarityBox(1, 0, "correct"), SimilarityBox(0, 1, "truth"), SimilarityBox(1, 0, "truth")]
 
 
+def test_the_scale_is_written_in_superscripts():
+    from objm.reports.plot_marks import scale_label
+
+    assert [scale_label(e) for e in (-3, -12, 0, 4)] == [" (×10⁻³)", " (×10⁻¹²)", "", " (×10⁴)"]
+
+
 def test_heat_map_prints_scaled_values_and_names_its_boxes():
     from matplotlib.patches import Rectangle
 
@@ -88,7 +94,7 @@ def test_heat_map_prints_scaled_values_and_names_its_boxes():
     (ax, colourbar) = fig.axes
     cells = [t.get_text() for t in ax.texts]
     assert cells == ["1.1", "7.2", "3.0", "5.1", "6.4", "1.2", "4.4", "2.3", "3.3", "4.1", "7.9", "1.9"]
-    assert "10$^{-3}$" in colourbar.get_ylabel()
+    assert colourbar.get_ylabel() == "similarity (×10⁻³)"  # Unicode superscripts, no mathtext
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert legend == [BOX_KINDS["correct"], BOX_KINDS["uncounted"], BOX_KINDS["truth"]]
     boxes = [p for p in ax.patches if isinstance(p, Rectangle)]

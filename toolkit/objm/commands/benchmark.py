@@ -83,7 +83,8 @@ def run_benchmark(cfg: DictConfig, run_dir: str | Path, overrides: list[str], ch
         scorer = ChunkScorer(plugins.matcher, plugins.assigner, plugins.matcher_name, plots, timer, dict(done))
         score_chunks(scorer, problems, rd, resolved, knobs, total, show_progress)
         plot_chosen_problem(scorer, plugins.dataset, knobs.seed)
-        plots.write()
+        with timer.time("plots"):  # results.json's timings_s: what the pictures cost (0 with plots=false)
+            plots.write()
         return write_results(rd, cfg, resolved, knobs, plugins, scorer, dataset_total, choices,
                              calibration=calibration)
 

@@ -20,7 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["RANDOM_WEIGHTS_LABEL", "similarity_decimals", "similarity_scale", "similarity_cell_texts",
-           "SimilarityBox", "similarity_boxes", "BOX_KINDS"]
+           "scale_label", "SimilarityBox", "similarity_boxes", "BOX_KINDS"]
 
 #: The corner label of pictures of a run with random (not pretrained) weights.
 RANDOM_WEIGHTS_LABEL = "RANDOM WEIGHTS: not a pretrained result"
@@ -102,6 +102,18 @@ def similarity_cell_texts(similarity: Any) -> tuple[list[list[str]], int]:
     factor = 10.0 ** exponent
     texts = [[f"{x / factor:.{decimals}f}" if math.isfinite(x) else "nan" for x in row] for row in sim.tolist()]
     return texts, exponent
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def scale_label(exponent: int) -> str:
+    """The colour bar's note of the cells' scale: ``" (×10⁻³)"`` for exponent -3, ``""`` for 0.
+
+    Unicode superscripts (in matplotlib's default font), not mathtext: a figure with mathtext
+    parsed and laid it out for about a tenth of a second, a third of a heat map's picture.
+    """
+    return f" (×10{str(int(exponent)).translate(_SUPERSCRIPT)})" if exponent else ""
 
 
 #: Box kinds of :func:`similarity_boxes`, in legend order, with their legend text.

@@ -33,8 +33,8 @@ import numpy as np
 
 from objm.reports.deterioration import CurveGroup, deterioration_figure, plot_deterioration
 from objm.reports.figures import CORRECT, UNCOUNTED, WRONG, mark_random_weights, new_figure, plain_text, save_png
-from objm.reports.plot_marks import (BOX_KINDS, RANDOM_WEIGHTS_LABEL, similarity_boxes, similarity_cell_texts,
-                                     similarity_decimals)
+from objm.reports.plot_marks import (BOX_KINDS, RANDOM_WEIGHTS_LABEL, scale_label, similarity_boxes,
+                                     similarity_cell_texts, similarity_decimals)
 
 __all__ = ["RunPlots", "CurveGroup", "problem_plot_paths", "plot_match", "plot_similarity",
            "plot_deterioration", "plot_confusion", "safe_name", "mark_random_weights", "match_figure",
@@ -162,7 +162,7 @@ def similarity_figure(similarity: np.ndarray, problem: Any, assignment: Sequence
     fig = new_figure(min(16.0, 3.2 + 0.5 * n_s), min(14.0, 2.6 + 0.42 * n_t), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     image = ax.imshow(shown, cmap="viridis", aspect="auto", interpolation="nearest")
-    scale = f" (×10$^{{{exponent}}}$)" if exponent else ""
+    scale = scale_label(exponent)
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label=f"similarity{scale}")
     ax.set_yticks(range(n_t), [f"t{i} {c.label or '?'}" for i, c in enumerate(problem.target)], fontsize=7)
     ax.set_xticks(range(n_s), [f"s{j} {c.label or '?'}" for j, c in enumerate(problem.source)], fontsize=7,
