@@ -103,9 +103,8 @@ def _render_cropped(fig: Any) -> Any:
     for t in (*marks, *texts):
         t.set_visible(False)
     try:
-        fig.canvas.draw()  # solves the layout (a layout engine's, if any) and renders, once
-        width, height = fig.canvas.get_width_height(physical=True)
-        rendering = Image.frombuffer("RGBA", (width, height), fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+        rendering = _rendering(fig)  # solves the layout (a layout engine's, if any) and renders, once
+        width, height = rendering.size
         opaque = fig.patch.get_visible() and fig.get_facecolor()[3] >= 1  # then so is every pixel
         paper = _rgb255(fig.get_facecolor()) if opaque else (255, 255, 255)
         if opaque:
@@ -138,6 +137,15 @@ def _render_cropped(fig: Any) -> Any:
     finally:
         for t in (*marks, *texts):
             t.set_visible(True)
+
+
+def _rendering(fig: Any) -> Any:
+    """Draw ``fig`` on its Agg canvas; its pixels as an RGBA PIL image (a view of the canvas's buffer)."""
+    from PIL import Image
+
+    fig.canvas.draw()
+    return Image.frombuffer("RGBA", fig.canvas.get_width_height(physical=True), fig.canvas.buffer_rgba(),
+                            "raw", "RGBA", 0, 1)
 
 
 def _rgb255(colour: Any) -> tuple[int, int, int]:
@@ -208,17 +216,13 @@ _MARKS: dict[tuple[str, float], Any] = {}
 def _mark_image(text: str, dpi: float) -> Any:
     """The random-weights label ``text`` drawn alone, an RGBA PIL image cut to its box (cached:
     every picture of a run carries the same label)."""
-    from PIL import Image
-
     key = (text, float(dpi))
     if key not in _MARKS:
         label = new_figure(8.0, 1.0)
         label.set_dpi(dpi)
         label.patch.set_alpha(0.0)
         label.text(0.5, 0.5, text, ha="center", va="center", **_MARK_STYLE)
-        label.canvas.draw()
-        width, height = label.canvas.get_width_height(physical=True)
-        image = Image.frombuffer("RGBA", (width, height), label.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+        image = _rendering(label)
         _MARKS[key] = image.crop(image.getchannel("A").getbbox()).copy()
     return _MARKS[key]
 
