@@ -103,6 +103,16 @@ def read_jsonl(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def read_png(path: Path):
+    """A PNG's pixels as an ``(h, w, 3)`` int array (failing unless the file is a PNG)."""
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(path) as img:
+        assert img.format == "PNG", path
+        return np.asarray(img.convert("RGB")).astype(int)
+
+
 @pytest.fixture
 def toy_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """Install (on sys.path and PYTHONPATH) a fake distribution with the `toy` dataset and `flaky` matcher.

@@ -8,19 +8,12 @@ import json
 import numpy as np
 import pytest
 
+from conftest import read_png
 from run_fixture import fake_run
 from tiny_models import TINY_CLIP_OVERRIDES
 
 RED = np.array([0xD7, 0x30, 0x27])  # objm.reports.plots.WRONG: the random-weights label, wrong matches
 GREEN = np.array([0x1A, 0x98, 0x50])
-
-
-def _png(path) -> np.ndarray:
-    from PIL import Image
-
-    with Image.open(path) as img:
-        assert img.format == "PNG", path
-        return np.asarray(img.convert("RGB")).astype(int)
 
 
 def _count(pixels: np.ndarray, colour: np.ndarray, tol: int = 30) -> int:
@@ -82,12 +75,12 @@ def test_report_over_mixed_runs_marks_the_random_weights_curve(cli, tmp_path):
     _mixed_runs(tmp_path / "runs")
     code, _, err = cli("report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep"))
     assert code == 0, err
-    pixels = _png(tmp_path / "rep" / "accuracy_vs_setting.png")
+    pixels = read_png(tmp_path / "rep" / "accuracy_vs_setting.png")
     assert _count(_label_corner(pixels), RED) > 200
     fake = tmp_path / "plain"
     fake_run(fake, "a", dataset="apc", setting="easy", matcher="colour_hist", correct=9, valid=10)
     assert cli("report", str(fake), "--out", str(tmp_path / "rep2"))[0] == 0
-    assert _count(_label_corner(_png(tmp_path / "rep2" / "accuracy_vs_setting.png")), RED) == 0
+    assert _count(_label_corner(read_png(tmp_path / "rep2" / "accuracy_vs_setting.png")), RED) == 0
 
 
 @pytest.mark.slow
@@ -99,8 +92,8 @@ def test_a_random_weights_run_marks_its_match_and_similarity_plots(cli, toy_plug
     code, _, err = cli(*args, "matcher=colour_hist", f"hydra.run.dir={tmp_path / 'plain'}")
     assert code == 0, err
     for name in ("match_toy_00000.png", "similarity_toy_00000.png"):
-        assert _count(_label_corner(_png(tmp_path / "rw" / "plots" / name)), RED) > 200, name
-        assert _count(_label_corner(_png(tmp_path / "plain" / "plots" / name)), RED) == 0, name
+        assert _count(_label_corner(read_png(tmp_path / "rw" / "plots" / name)), RED) > 200, name
+        assert _count(_label_corner(read_png(tmp_path / "plain" / "plots" / name)), RED) == 0, name
 
 
 # --- rearrangement pictures ---------------------------------------------------------------------
@@ -112,14 +105,14 @@ def test_overview_marks_each_goal_on_the_final_panel(tmp_path):
     img = np.full((120, 160, 3), 235, np.uint8)
     marks = [GoalMark("mug", (40.0, 30.0), (40.0, 30.5), 0.4, True),
              GoalMark("bowl", (120.0, 90.0), (60.0, 80.0), 12.5, False)]
-    plain = _png(save_overview(tmp_path / "plain.png", img, img, img, "episode 0"))
-    marked = _png(save_overview(tmp_path / "marked.png", img, img, img, "episode 0", marks=marks, success_cm=3.0))
+    plain = read_png(save_overview(tmp_path / "plain.png", img, img, img, "episode 0"))
+    marked = read_png(save_overview(tmp_path / "marked.png", img, img, img, "episode 0", marks=marks, success_cm=3.0))
     w = marked.shape[1]
     final, others = marked[:, 2 * w // 3:], marked[:, : 2 * w // 3]
     assert _count(final, GREEN) > 30 and _count(final, RED) > 30  # the in-place goal and the missed one
     assert _count(others, GREEN) == 0 and _count(others, RED) == 0  # goal and initial panels unmarked
     assert _count(plain, RED) == 0 and _count(plain, GREEN) == 0
-    tagged = _png(save_overview(tmp_path / "rw.png", img, img, img, "episode 0", random_weights=True))
+    tagged = read_png(save_overview(tmp_path / "rw.png", img, img, img, "episode 0", random_weights=True))
     assert _count(_label_corner(tagged), RED) > 200
 
 
@@ -157,7 +150,7 @@ def test_rearrange_pictures_mark_goals_and_caption_the_rollout(cli, tmp_path):
     assert code == 0, err
     record = json.loads((tmp_path / "episodes.jsonl").read_text().splitlines()[0])
     assert record["events"] and all(e["steps"][0] < e["steps"][1] <= record["steps"] for e in record["events"])
-    overview = _png(tmp_path / "episode_000" / "overview.png")
+    overview = read_png(tmp_path / "episode_000" / "overview.png")
     final = overview[:, 2 * overview.shape[1] // 3:]
     assert _count(final, GREEN) > 30  # ground-truth matching puts both objects back: green goal marks
     with Image.open(tmp_path / "episode_000" / "rollout.gif") as gif:

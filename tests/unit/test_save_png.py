@@ -8,17 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import read_png
 from objm.reports.figures import WRONG, mark_random_weights, new_figure, plain_text, save_png
 
 RED = np.array([0xD7, 0x30, 0x27])  # WRONG: the label's box
-
-
-def _png(path) -> np.ndarray:
-    from PIL import Image
-
-    with Image.open(path) as img:
-        assert img.format == "PNG"
-        return np.asarray(img.convert("RGB")).astype(int)
 
 
 def _ink(pixels: np.ndarray) -> tuple[int, int, int, int]:
@@ -38,12 +31,12 @@ def _panel(layout: str | None = "constrained", width: float = 4.0):
 
 def _savefig_tight(fig, path) -> np.ndarray:
     fig.savefig(path, format="png", dpi=100, bbox_inches="tight", pad_inches=0.1)
-    return _png(path)
+    return read_png(path)
 
 
 def test_a_picture_is_the_box_savefig_tight_keeps(tmp_path, one_rendering):
     fig, _ = _panel()
-    ours = _png(save_png(fig, tmp_path / "ours.png"))
+    ours = read_png(save_png(fig, tmp_path / "ours.png"))
     theirs = _savefig_tight(fig, tmp_path / "theirs.png")
     # The same box, to a pixel (each rounds the padded box's edges outwards or to nearest).
     assert abs(ours.shape[0] - theirs.shape[0]) <= 2 and abs(ours.shape[1] - theirs.shape[1]) <= 2
@@ -58,9 +51,9 @@ def test_a_picture_is_the_box_savefig_tight_keeps(tmp_path, one_rendering):
 def test_the_random_weights_label_sits_just_above_the_content_flush_right(tmp_path, one_rendering):
     fig, _ = _panel(layout=None, width=5.0)  # a constrained layout may move a pixel when drawn again
     fig.subplots_adjust(bottom=0.22, top=0.85)  # room for the axis label within the figure
-    plain = _png(save_png(fig, tmp_path / "plain.png"))
+    plain = read_png(save_png(fig, tmp_path / "plain.png"))
     mark_random_weights(fig)
-    marked = _png(save_png(fig, tmp_path / "marked.png"))
+    marked = read_png(save_png(fig, tmp_path / "marked.png"))
     # The same picture, the label's band added on top: the content is not drawn again or moved sideways.
     assert marked.shape[1] == plain.shape[1]
     band = marked.shape[0] - plain.shape[0]
@@ -105,7 +98,7 @@ def test_cell_numbers_are_drawn_where_and_as_matplotlib_draws_them(tmp_path, one
             else:
                 ax.text(x, y, text, ha="center", va="center", fontsize=7, color="black", in_layout=False)
         _frame(fig)
-        return _png(save_png(fig, tmp_path / f"{pillow}.png"))
+        return read_png(save_png(fig, tmp_path / f"{pillow}.png"))
 
     ours, theirs = picture(True), picture(False)
     assert ours.shape == theirs.shape
@@ -124,7 +117,7 @@ def test_a_figure_reaching_past_its_edges_is_written_whole(tmp_path):
     ax = fig.add_subplot(1, 1, 1)
     ax.plot([0, 1], [0, 1], label="a legend entry wider than the figure")
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))  # right of the axes, past the figure
-    pixels = _png(save_png(fig, tmp_path / "wide.png"))
+    pixels = read_png(save_png(fig, tmp_path / "wide.png"))
     assert pixels.shape[1] > 260  # the 200-pixel figure, widened to the legend
     theirs = _savefig_tight(fig, tmp_path / "theirs.png")
     assert abs(pixels.shape[1] - theirs.shape[1]) <= 2 and abs(pixels.shape[0] - theirs.shape[0]) <= 2
@@ -136,7 +129,7 @@ def test_a_marked_figure_reaching_past_its_edges_keeps_its_label(tmp_path):
     ax.plot([0, 1], [0, 1], label="a legend entry wider than the figure")
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))
     mark_random_weights(fig)
-    pixels = _png(save_png(fig, tmp_path / "wide.png"))
+    pixels = read_png(save_png(fig, tmp_path / "wide.png"))
     red = np.nonzero((np.abs(pixels - RED).max(axis=-1) <= 30))
     assert len(red[0]) > 500 and red[0].max() < pixels.shape[0] // 3  # at the top
 
@@ -158,7 +151,7 @@ def test_plain_texts_align_as_matplotlib_aligns_them(tmp_path, one_rendering):
             else:
                 ax.text(x, y, "Tgp 0.35", fontsize=9, color="blue", ha=ha, va=va, in_layout=False)
         _frame(fig)
-        return _png(save_png(fig, tmp_path / f"{pillow}.png"))
+        return read_png(save_png(fig, tmp_path / f"{pillow}.png"))
 
     ours, theirs = picture(True), picture(False)
     assert ours.shape == theirs.shape
